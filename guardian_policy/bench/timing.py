@@ -1,0 +1,46 @@
+"""Timing helpers shared by the benchmarks: interleaved repeats, median per call."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+
+
+def time_calls(
+    fns: dict[str, Callable[[], object]], *, repeats: int = 7, min_time: float = 0.05, warmup: int = 2
+) -> dict[str, float]:
+    """Median seconds per call of each function, measured side by side.
+
+    The functions are run in turn within every repeat, so drift of a shared machine hits
+    them alike and their ratios stay meaningful.
+    """
+    for fn in fns.values():
+        for _ in range(warmup):
+            fn()
+    # calls per repeat so that one repeat of each lasts about min_time
+    counts = {}
+    for name, fn in fns.items():
+        start = time.perf_counter()
+        fn()
+        once = max(time.perf_counter() - start, 1e-7)
+        counts[name] = max(1, int(min_time / once))
+    samples: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            n = counts[name]
+            start = time.perf_counter()
+            for _ in range(n):
+                fn()
+            samples[name].append((time.perf_counter() - start) / n)
+    return {name: statistics.median(s) for name, s in samples.items()}
+
+
+def format_table(rows: list[dict], columns: list[str]) -> str:
+    """Plain-text table of ``rows`` with the given ``columns``."""
+    cells = [[str(r.get(c, "")) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
+    line = "  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True))
+    sep = "  ".join("-" * w for w in widths)
+    body = ["  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)) for row in cells]
+    return "\n".join([line, sep, *body])

@@ -1,0 +1,83 @@
+"""The ``guardian-policy`` command line.
+
+    guardian-policy bench {attention,qp,env,all} [options]   benchmarks, figures side by side
+    guardian-policy demo [--out DIR]                         the main job (see README)
+
+Each subcommand's own ``--help`` lists its options and their defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+
+#: benchmark name -> module with ``main(argv) -> dict``
+BENCHMARKS = {
+    "attention": "guardian_policy.bench.attention",
+    "qp": "guardian_policy.bench.qp",
+    "env": "guardian_policy.bench.env",
+}
+
+
+def _bench(args: argparse.Namespace) -> int:
+    names = list(BENCHMARKS) if args.name == "all" else [args.name]
+    results = {}
+    for name in names:
+        module = importlib.import_module(BENCHMARKS[name])
+        print(f"== bench {name} ==", flush=True)
+        argv = list(args.rest)
+        if name == "env" and args.name == "all":
+            argv = ["canyon", *argv]
+        results[name] = module.main(argv)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2, default=str)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from guardian_policy.demo import run_demo
+
+    run_demo(out=args.out, episodes=args.episodes, seed=args.seed)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="guardian-policy", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    from guardian_policy import __version__
+
+    parser.add_argument("--version", action="version", version=f"guardian-policy {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    bench = sub.add_parser("bench", help="run a benchmark and print its figures",
+                           description="Run a benchmark; options after the name go to it "
+                                       "(e.g. `guardian-policy bench attention --help`).")
+    bench.add_argument("name", choices=[*BENCHMARKS, "all"], help="which benchmark")
+    bench.add_argument("--json", default=None, help="write all figures to this JSON file")
+    bench.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark")
+    bench.set_defaults(func=_bench)
+
+    demo = sub.add_parser("demo", help="the main job: fly CanyonRun with and without the guardian")
+    demo.add_argument("--out", default="outputs/demo", help="output folder (default outputs/demo)")
+    demo.add_argument("--episodes", type=int, default=None, help="episodes per condition")
+    demo.add_argument("--seed", type=int, default=None, help="first evaluation seed")
+    demo.set_defaults(func=_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``guardian-policy`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

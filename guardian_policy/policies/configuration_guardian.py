@@ -1,0 +1,111 @@
+"""Configuration of the guardian network ``f_G`` (and of the pilot-imitation ``f_R``)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from guardian_policy.policies.backbone import PRESETS
+from guardian_policy.policies.recurrent import CFC_MODES
+
+HEADS = ("cfc", "lstm")
+
+
+@dataclass
+class GuardianConfig:
+    """Architecture of a guardian policy: conv backbone -> dense -> CfC/LSTM -> bounded action.
+
+    ``preset`` fills ``conv_layers`` and ``dense_units`` when they are left empty.
+    """
+
+    # --- inputs ---
+    image_shape: tuple[int, int, int] = (3, 19, 33)
+    """Observation shape (C, H, W), float in [0, 1]."""
+    observation_key: str = "observation"
+    """TensorDict key of the image."""
+    fps: float = 20.0
+    """Control rate; ``dt = 1 / fps`` is the elapsed time fed to the CfC when the input has no ``dt``."""
+
+    # --- backbone ---
+    preset: str | None = "canyon"
+    """``"canyon"`` (3 conv layers, raycast images), ``"drone"`` (5 layers, 3x144x256 RGB) or None."""
+    conv_layers: list[tuple[int, ...]] = field(default_factory=list)
+    """``(filters, kernel, stride[, padding])`` per conv layer; empty takes the preset's."""
+    dense_units: int = 0
+    """Width of the dense layer after the convs; 0 takes the preset's."""
+
+    # --- recurrent head ---
+    head: str = "cfc"
+    """``"cfc"`` (the guardian) or ``"lstm"`` (the paper's baseline)."""
+    hidden_size: int = 32
+    """CfC units / LSTM hidden size (with NCP wiring: number of neurons)."""
+    cfc_mode: str = "default"
+    """CfC variant: ``default``, ``no_gate`` or ``pure``."""
+    cfc_backbone_units: int = 64
+    cfc_backbone_layers: int = 1
+    ncp_output_size: int | None = None
+    """If set, wire the CfC with ``ncps.wirings.AutoNCP`` and this many motor neurons."""
+
+    # --- action ---
+    action_dim: int = 2
+    action_low: list[float] = field(default_factory=lambda: [-1.0, -1.0])
+    action_high: list[float] = field(default_factory=lambda: [1.0, 1.0])
+
+    # --- saliency ---
+    vbp_normalize_layers: bool = False
+    """Per-layer min-max normalization in VisualBackProp (off: the original algorithm)."""
+
+    def __post_init__(self) -> None:
+        self.image_shape = tuple(int(s) for s in self.image_shape)
+        if len(self.image_shape) != 3 or min(self.image_shape) < 1:
+            raise ValueError(f"image_shape must be (C, H, W) with positive sizes. Got {self.image_shape}.")
+        if self.preset is not None and self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {tuple(PRESETS)} or None. Got {self.preset!r}.")
+        if not self.conv_layers:
+            if self.preset is None:
+                raise ValueError("conv_layers must be given when preset is None.")
+            self.conv_layers = list(PRESETS[self.preset]["conv_layers"])
+        self.conv_layers = [tuple(int(v) for v in layer) for layer in self.conv_layers]
+        if self.dense_units <= 0:
+            if self.preset is None:
+                raise ValueError(f"dense_units must be positive when preset is None. Got {self.dense_units}.")
+            self.dense_units = int(PRESETS[self.preset]["dense_units"])
+        if self.head not in HEADS:
+            raise ValueError(f"head must be one of {HEADS}. Got {self.head!r}.")
+        if self.cfc_mode not in CFC_MODES:
+            raise ValueError(f"cfc_mode must be one of {CFC_MODES}. Got {self.cfc_mode!r}.")
+        if self.hidden_size < 1:
+            raise ValueError(f"hidden_size must be positive. Got {self.hidden_size}.")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be positive. Got {self.fps}.")
+        if self.ncp_output_size is not None and self.head != "cfc":
+            raise ValueError(f"ncp_output_size needs head='cfc'. Got head={self.head!r}.")
+        self.action_low = [float(v) for v in self.action_low]
+        self.action_high = [float(v) for v in self.action_high]
+        if len(self.action_low) != self.action_dim or len(self.action_high) != self.action_dim:
+            raise ValueError(
+                f"action_low and action_high must have action_dim={self.action_dim} entries. "
+                f"Got {len(self.action_low)} and {len(self.action_high)}."
+            )
+        if any(lo >= hi for lo, hi in zip(self.action_low, self.action_high, strict=True)):
+            raise ValueError(
+                f"action_low must be below action_high everywhere. Got {self.action_low} and {self.action_high}."
+            )
+
+    @property
+    def dt(self) -> float:
+        """Default elapsed time per step in seconds."""
+        return 1.0 / self.fps
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (tuples become lists)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> GuardianConfig:
+        """Inverse of :meth:`to_dict`; unknown fields are an error naming them."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"config has unknown fields {unknown}; known fields are {sorted(names)}.")
+        return cls(**data)

@@ -1,0 +1,270 @@
+"""The guardian policy ``f_G``: image -> action, VisualBackProp saliency and attention center.
+
+The same architecture serves as the pilot-imitation network ``f_R``, whose saliency stands
+in for a pilot's attention when no eye tracker is used.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from guardian_policy.attention.centers import weighted_center
+from guardian_policy.attention.visual_backprop import vbp_unchecked
+from guardian_policy.policies.backbone import ConvBackbone
+from guardian_policy.policies.configuration_guardian import GuardianConfig
+from guardian_policy.policies.recurrent import (
+    IS_INIT_KEY,
+    STATE_KEY,
+    CfCCore,
+    LSTMCore,
+    RecurrentCore,
+    read_sequence,
+    resolve_recurrent_mode,
+    state_primer,
+    write_sequence,
+)
+
+ACTION_KEY = "action"
+SALIENCY_KEY = "saliency"
+CENTER_KEY = "attention_center"
+CONFIG_NAME = "config.json"
+WEIGHTS_NAME = "model.safetensors"
+PICKLE_SUFFIXES = (".pt", ".pth", ".bin", ".ckpt", ".pkl", ".pickle")
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+
+
+def build_core(config: GuardianConfig, input_size: int) -> RecurrentCore:
+    """The recurrent head the config asks for."""
+    if config.head == "cfc":
+        return CfCCore(
+            input_size,
+            config.hidden_size,
+            mode=config.cfc_mode,
+            backbone_units=config.cfc_backbone_units,
+            backbone_layers=config.cfc_backbone_layers,
+            ncp_output_size=config.ncp_output_size,
+        )
+    return LSTMCore(input_size, config.hidden_size)
+
+
+class GuardianPolicy(TensorDictModuleBase):
+    """Conv backbone -> dense -> CfC (or LSTM) -> action bounded to the action space.
+
+    One forward pass writes the action, the VisualBackProp saliency of the conv stack and
+    the saliency's weighted center, and the next recurrent state.
+
+    Keys:
+
+    ====================================  =========================  ==========================
+    key                                   shape                      meaning
+    ====================================  =========================  ==========================
+    ``"observation"`` (in)                (*B[, T], C, H, W) float   image in [0, 1]
+    ``"recurrent_state"`` (in, optional)  (*B[, T], S)               state before the step
+    ``"is_init"`` (in, optional)          (*B[, T], 1) bool          episode starts here
+    ``"dt"`` (in, optional)               (*B[, T], 1)               seconds since last step
+    ``"action"`` (out)                    (*B[, T], action_dim)      within action_low/high
+    ``"saliency"`` (out)                  (*B[, T], H, W)            VBP map in [0, 1]
+    ``"attention_center"`` (out)          (*B[, T], 2)               (x, y) normalized, NaN if
+                                                                     the map is all zero
+    ``("next", "recurrent_state")`` (out)  (*B[, T], S)
+    ====================================  =========================  ==========================
+
+    ``T`` is present in recurrent mode (``torchrl.modules.set_recurrent_mode(True)``), as
+    for :class:`torchrl.modules.LSTMModule`.
+
+    Args:
+        config: the architecture.
+
+    Keyword Args:
+        write_saliency: compute the saliency and center (turn off for training speed).
+        default_recurrent_mode: mode outside a ``set_recurrent_mode`` context.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> policy = GuardianPolicy(GuardianConfig())
+        >>> td = TensorDict({"observation": torch.rand(4, 3, 19, 33)}, [4])
+        >>> out = policy(td)
+        >>> out["action"].shape, out["saliency"].shape, out["attention_center"].shape
+        (torch.Size([4, 2]), torch.Size([4, 19, 33]), torch.Size([4, 2]))
+    """
+
+    def __init__(
+        self,
+        config: GuardianConfig,
+        *,
+        write_saliency: bool = True,
+        default_recurrent_mode: bool | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(config, GuardianConfig):
+            raise TypeError(f"config must be a GuardianConfig. Got {type(config).__name__}.")
+        self.config = config
+        self.backbone = ConvBackbone(config.image_shape, config.conv_layers, config.dense_units)
+        self.core = build_core(config, self.backbone.output_size)
+        self.action_head = nn.Linear(self.core.output_size, config.action_dim)
+        low = torch.tensor(config.action_low)
+        high = torch.tensor(config.action_high)
+        self.register_buffer("action_mid", (high + low) / 2, persistent=False)
+        self.register_buffer("action_half", (high - low) / 2, persistent=False)
+        self.write_saliency = write_saliency
+        self._recurrent_mode = default_recurrent_mode
+        self.in_keys = [config.observation_key, STATE_KEY, IS_INIT_KEY]
+        self.out_keys = [ACTION_KEY, SALIENCY_KEY, CENTER_KEY, ("next", STATE_KEY)]
+
+    # --- TorchRL plumbing ---
+
+    @property
+    def recurrent_mode(self) -> bool:
+        return resolve_recurrent_mode(self._recurrent_mode)
+
+    @property
+    def state_size(self) -> int:
+        return self.core.state_size
+
+    def make_tensordict_primer(self):
+        """The env-side spec of the zero recurrent state (a ``TensorDictPrimer``)."""
+        return state_primer(self.core.state_size)
+
+    def initial_state(self, batch: int = 1) -> torch.Tensor:
+        """Zero state (batch, S) on the policy's device."""
+        return self.action_head.weight.new_zeros(batch, self.core.state_size)
+
+    # --- computation ---
+
+    def _check_observation(self, obs: torch.Tensor) -> None:
+        lo, hi = float(obs.min()), float(obs.max())
+        if lo < -1e-6 or hi > 1 + 1e-6:
+            raise ValueError(
+                f"{self.config.observation_key} must lie in [0, 1] (float images). "
+                f"Got values in [{lo:.4g}, {hi:.4g}]."
+            )
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs, state, is_init, dt, batch_shape = read_sequence(
+            tensordict,
+            self.config.observation_key,
+            recurrent=self.recurrent_mode,
+            feature_shape=self.config.image_shape,
+            default_dt=self.config.dt,
+        )
+        self._check_observation(obs)
+        action, states, saliency = self.run(obs, state, is_init, dt)
+        tensordict.set(ACTION_KEY, write_sequence(action, batch_shape))
+        tensordict.set(("next", STATE_KEY), write_sequence(states, batch_shape))
+        if saliency is not None:
+            center = weighted_center(saliency.flatten(0, 1))[0].view(*saliency.shape[:2], 2)
+            tensordict.set(SALIENCY_KEY, write_sequence(saliency, batch_shape))
+            tensordict.set(CENTER_KEY, write_sequence(center, batch_shape))
+        return tensordict
+
+    def run(
+        self,
+        obs: torch.Tensor,
+        state: torch.Tensor | None = None,
+        is_init: torch.Tensor | None = None,
+        dt: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Tensor-level forward without key handling or input checks.
+
+        Args:
+            obs: (N, T, C, H, W) images.
+            state: (N, S) state before the first step, or None for zeros.
+            is_init: (N, T) bool resets, or None.
+            dt: (N, T, 1) elapsed seconds, or None for ``1 / fps``.
+
+        Returns:
+            ``(action (N, T, A), states (N, T, S), saliency (N, T, H, W) or None)``.
+        """
+        n, t = obs.shape[:2]
+        if dt is None:
+            dt = obs.new_full((n, t, 1), self.config.dt)
+        features, activations = self.backbone(obs.flatten(0, 1))
+        y, states = self.core.unroll(features.view(n, t, -1), state, is_init, dt)
+        action = self.action_mid + self.action_half * torch.tanh(self.action_head(y))
+        saliency = None
+        if self.write_saliency:
+            with torch.no_grad():
+                saliency = vbp_unchecked(
+                    activations,
+                    list(self.backbone.convs),
+                    self.config.image_shape[1:],
+                    normalize_layers=self.config.vbp_normalize_layers,
+                ).view(n, t, *self.config.image_shape[1:])
+        return action, states, saliency
+
+    # --- persistence ---
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write ``config.json`` and ``model.safetensors`` into ``directory`` (created)."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        payload = {"type": "guardian", **self.config.to_dict()}
+        (directory / CONFIG_NAME).write_text(json.dumps(payload, indent=2) + "\n")
+        tensors = {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}
+        save_file(tensors, str(directory / WEIGHTS_NAME), metadata={"format": "pt"})
+        return directory
+
+    @classmethod
+    def from_pretrained(
+        cls, name_or_path: str | Path, *, map_location: str | torch.device = "cpu", **kwargs
+    ) -> GuardianPolicy:
+        """Load a policy saved by :meth:`save_pretrained`: a shipped name or a folder.
+
+        Pickle checkpoints (``.pt``, ``.pth``, ``.bin``, ...) are refused: unpickling runs
+        arbitrary code from the file.
+        """
+        directory = resolve_pretrained(name_or_path)
+        data = json.loads((directory / CONFIG_NAME).read_text())
+        kind = data.pop("type", "guardian")
+        if kind != "guardian":
+            raise ValueError(f"{directory / CONFIG_NAME} describes a {kind!r} policy, not 'guardian'.")
+        policy = cls(GuardianConfig.from_dict(data), **kwargs)
+        state = load_file(str(directory / WEIGHTS_NAME), device=str(map_location))
+        policy.load_state_dict(state)
+        return policy.to(map_location)
+
+
+def available_pretrained() -> list[str]:
+    """Names of the policies shipped inside the package."""
+    if not PRETRAINED_DIR.is_dir():
+        return []
+    return sorted(p.name for p in PRETRAINED_DIR.iterdir() if (p / CONFIG_NAME).is_file())
+
+
+def resolve_pretrained(name_or_path: str | Path) -> Path:
+    """Folder of a saved policy from a shipped name or a path; refuses pickle files."""
+    path = Path(name_or_path)
+    if path.suffix in PICKLE_SUFFIXES:
+        raise ValueError(
+            f"name_or_path points at a pickle checkpoint ({path}). Pickle files are refused "
+            "because loading them runs arbitrary code; save policies with save_pretrained() "
+            f"as {CONFIG_NAME} + {WEIGHTS_NAME}."
+        )
+    if not path.is_dir() and (PRETRAINED_DIR / str(name_or_path)).is_dir():
+        path = PRETRAINED_DIR / str(name_or_path)
+    if not path.is_dir():
+        raise FileNotFoundError(
+            f"name_or_path must be a shipped policy name {available_pretrained()} or a folder "
+            f"holding {CONFIG_NAME} and {WEIGHTS_NAME}. Got {str(name_or_path)!r}."
+        )
+    if not (path / WEIGHTS_NAME).is_file():
+        pickles: Sequence[Path] = [p for p in path.iterdir() if p.suffix in PICKLE_SUFFIXES]
+        why = (
+            f" It holds pickle checkpoints {[p.name for p in pickles]}, which are refused because "
+            "loading them runs arbitrary code."
+            if pickles
+            else ""
+        )
+        raise FileNotFoundError(f"{path} has no {WEIGHTS_NAME}.{why}")
+    if not (path / CONFIG_NAME).is_file():
+        raise FileNotFoundError(f"{path} has no {CONFIG_NAME}.")
+    return path

@@ -1,0 +1,95 @@
+"""Argument checks with messages that name the argument, what was expected and what came.
+
+Every public function of the package validates its inputs through these helpers so that
+messages look the same everywhere: ``"<name> must be <expected>. Got <received>."``
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+
+def _fmt_shape(shape: Sequence[int | None | str]) -> str:
+    return "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+
+
+def check_tensor(
+    name: str,
+    value: object,
+    *,
+    ndim: int | Sequence[int] | None = None,
+    shape: Sequence[int | None] | None = None,
+    floating: bool = True,
+    finite: bool = True,
+    nonempty: bool = True,
+) -> torch.Tensor:
+    """Check that ``value`` is a tensor of the expected rank, trailing shape and dtype.
+
+    Args:
+        name: the argument's name as the caller knows it (``"observation"``).
+        value: what was passed.
+        ndim: accepted number(s) of dimensions.
+        shape: expected trailing shape; ``None`` entries match any size.
+        floating: require a floating dtype.
+        finite: reject NaN and inf.
+        nonempty: reject tensors with zero elements (an empty batch).
+
+    Returns:
+        ``value`` itself, unchanged.
+
+    Raises:
+        TypeError: ``value`` is not a tensor or has the wrong dtype.
+        ValueError: wrong rank, shape, an empty batch or non-finite entries.
+    """
+    if not isinstance(value, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor. Got {type(value).__name__}.")
+    if ndim is not None:
+        allowed = (ndim,) if isinstance(ndim, int) else tuple(ndim)
+        if value.ndim not in allowed:
+            want = " or ".join(str(a) for a in allowed)
+            raise ValueError(
+                f"{name} must have {want} dimensions"
+                + (f" ending in {_fmt_shape(shape)}" if shape is not None else "")
+                + f". Got shape {tuple(value.shape)}."
+            )
+    if shape is not None:
+        tail = tuple(value.shape[value.ndim - len(shape) :]) if value.ndim >= len(shape) else None
+        if tail is None or any(s is not None and s != t for s, t in zip(shape, tail, strict=True)):
+            raise ValueError(
+                f"{name} must have shape (..., {_fmt_shape(shape)[1:-1]}). "
+                f"Got shape {tuple(value.shape)}."
+            )
+    if floating and not value.is_floating_point():
+        raise TypeError(f"{name} must have a floating dtype (float32 or float64). Got {value.dtype}.")
+    if nonempty and value.numel() == 0:
+        raise ValueError(f"{name} must not be empty. Got shape {tuple(value.shape)}.")
+    if finite:
+        check_finite(name, value)
+    return value
+
+
+def check_finite(name: str, value: torch.Tensor) -> torch.Tensor:
+    """Raise ``ValueError`` naming ``name`` if ``value`` holds NaN or inf."""
+    if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+        n_bad = int((~torch.isfinite(value)).sum())
+        raise ValueError(
+            f"{name} must be finite. Got {n_bad} NaN or inf entries in a tensor of shape "
+            f"{tuple(value.shape)}."
+        )
+    return value
+
+
+def check_range(name: str, value: float, low: float | None = None, high: float | None = None,
+                *, low_open: bool = False) -> float:
+    """Check a scalar lies in ``[low, high]`` (or ``(low, high]`` with ``low_open``)."""
+    v = float(value)
+    if v != v:
+        raise ValueError(f"{name} must be a number. Got NaN.")
+    if low is not None and (v < low or (low_open and v == low)):
+        bracket = "(" if low_open else "["
+        raise ValueError(f"{name} must be in {bracket}{low}, {high if high is not None else 'inf'}]. Got {value}.")
+    if high is not None and v > high:
+        raise ValueError(f"{name} must be at most {high}. Got {value}.")
+    return v
