@@ -1,0 +1,25 @@
+"""Pilots: scripted, simulated-human and classic synthetic pilots, and live gaze sources."""
+
+from guardian_policy.pilots.base import GAZE_TARGETS, GazeSample, Pilot, sanitize_gaze
+from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, SensorLimitedPilot
+from guardian_policy.pilots.network_pilot import NetworkPilot
+from guardian_policy.pilots.registry import make_expert, make_pilot, pilot_names
+from guardian_policy.pilots.simulated_human import HumanProfile, SimulatedHumanPilot, load_profiles
+
+__all__ = [
+    "GAZE_TARGETS",
+    "GazeSample",
+    "HumanProfile",
+    "LaggyPilot",
+    "NetworkPilot",
+    "NoisyPilot",
+    "NoopPilot",
+    "Pilot",
+    "SensorLimitedPilot",
+    "SimulatedHumanPilot",
+    "load_profiles",
+    "make_expert",
+    "make_pilot",
+    "pilot_names",
+    "sanitize_gaze",
+]

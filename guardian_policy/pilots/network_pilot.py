@@ -1,0 +1,59 @@
+"""A trained network as the pilot: any guardian-style TensorDict module can fly.
+
+Used to fly the pilot-imitation network ``f_R`` alone, or any ``GuardianPolicy`` as a
+pilot. The module is duck-typed (this layer does not import the policies): it must read
+``"observation"`` (and ``"recurrent_state"``, ``"is_init"``) and write ``"action"`` and
+``("next", "recurrent_state")``; if it writes ``"attention_center"`` that center serves as
+the pilot's gaze.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from guardian_policy.pilots.base import GazeSample, Pilot, sanitize_gaze
+
+
+class NetworkPilot(Pilot):
+    """Fly ``module`` on ``observation[observation_key]`` with its own recurrent state.
+
+    Args:
+        module: the network (e.g. ``GuardianPolicy.from_pretrained("canyon_pilot")``).
+        observation_key: the image entry of the env's Dict observation.
+        dt: control period (s), for the gaze clock.
+    """
+
+    def __init__(self, module: Any, observation_key: str = "raycast", dt: float = 0.05) -> None:
+        if not callable(module):
+            raise TypeError(f"module must be a callable TensorDict module. Got {type(module).__name__}.")
+        self.module, self.key, self.dt = module, observation_key, float(dt)
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self._state: torch.Tensor | None = None
+        self._first = True
+        self._t = 0.0
+        self._center = (math.nan, math.nan)
+
+    @torch.no_grad()
+    def act(self, observation: Any, info: dict) -> np.ndarray:
+        image = observation[self.key] if isinstance(observation, dict) else observation
+        td = TensorDict({"observation": torch.as_tensor(np.asarray(image), dtype=torch.float32)[None],
+                         "is_init": torch.tensor([[self._first]])}, [1])
+        if self._state is not None:
+            td["recurrent_state"] = self._state
+        self.module(td)
+        self._state = td["next", "recurrent_state"]
+        self._first = False
+        center = td.get("attention_center", None)
+        self._center = tuple(center[0].tolist()) if center is not None else (math.nan, math.nan)
+        self._t += self.dt
+        return td["action"][0].numpy().astype(np.float32)
+
+    def gaze(self, t: float) -> GazeSample:
+        return sanitize_gaze(t, *self._center)

@@ -1,0 +1,87 @@
+"""Pilots by name, as recipes and the command line name them.
+
+==============================  ===========================================================
+name                            pilot
+==============================  ===========================================================
+``expert``                      the environment's privileged scripted expert
+a profile of ``pilots.yaml``    :class:`SimulatedHumanPilot` around the expert
+``noisy``                       :class:`NoisyPilot` around the expert (``eps=0.3``)
+``laggy``                       :class:`LaggyPilot` around the expert (``p_repeat=0.8``)
+``noop``                        :class:`NoopPilot`
+``sensor_limited``              :class:`SensorLimitedPilot`: the expert blind to obstacles
+==============================  ===========================================================
+
+Each environment names its expert in :data:`EXPERTS` (by gymnasium id) and exposes its
+control period ``dt`` (s) and the observation's ``fov_deg`` (horizontal, vertical) on its
+unwrapped instance, which the simulated pilots need.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from guardian_policy.pilots.base import Pilot
+from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, SensorLimitedPilot
+from guardian_policy.pilots.simulated_human import SimulatedHumanPilot, load_profiles
+
+#: gymnasium id -> "module:Class" of the environment's privileged expert
+EXPERTS: dict[str, str] = {
+    "guardian_policy/CanyonRun-v0": "guardian_policy.envs.canyon.expert:CanyonExpert",
+}
+OBSTACLE_KEYS = ("obstacle_kind", "obstacle_position", "obstacle_distance", "obstacle_boxes")
+CLASSIC = ("expert", "noisy", "laggy", "noop", "sensor_limited")
+
+
+def env_timing(env: Any) -> tuple[float, tuple[float, float]]:
+    """``(dt, fov_deg)`` of an environment (its unwrapped ``dt`` and ``fov_deg``)."""
+    core = getattr(env, "unwrapped", env)
+    dt = getattr(core, "dt", None)
+    if dt is None:
+        fps = getattr(core, "metadata", {}).get("render_fps")
+        dt = 1.0 / fps if fps else 0.05
+    return float(dt), tuple(getattr(core, "fov_deg", (120.0, 60.0)))
+
+
+def make_expert(env: Any, **kwargs: Any) -> Pilot:
+    """The privileged expert of ``env`` (looked up by its gymnasium id)."""
+    spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
+    env_id = getattr(spec, "id", None)
+    if env_id not in EXPERTS:
+        raise ValueError(f"env must be one of {sorted(EXPERTS)} to have an expert. Got {env_id!r}.")
+    module, cls = EXPERTS[env_id].split(":")
+    expert_cls = getattr(importlib.import_module(module), cls)
+    dt, _ = env_timing(env)
+    try:
+        return expert_cls(rate_hz=1.0 / dt, **kwargs)
+    except TypeError:
+        return expert_cls(**kwargs)
+
+
+def pilot_names() -> list[str]:
+    """Every name :func:`make_pilot` accepts."""
+    return [*CLASSIC, *load_profiles()]
+
+
+def make_pilot(name: str, env: Any, **kwargs: Any) -> Pilot:
+    """Build the pilot called ``name`` for ``env``; ``kwargs`` go to the wrapper.
+
+    Raises:
+        ValueError: ``name`` is not a known pilot (the message lists them).
+    """
+    profiles = load_profiles()
+    if name not in CLASSIC and name not in profiles:
+        raise ValueError(f"pilot must be one of {[*CLASSIC, *profiles]}. Got {name!r}.")
+    if name == "noop":
+        return NoopPilot(int(env.action_space.shape[0]))
+    expert = make_expert(env)
+    if name == "expert":
+        return expert
+    if name == "noisy":
+        return NoisyPilot(expert, **kwargs)
+    if name == "laggy":
+        return LaggyPilot(expert, **kwargs)
+    if name == "sensor_limited":
+        return SensorLimitedPilot(expert, kwargs.pop("hidden_keys", OBSTACLE_KEYS), **kwargs)
+    dt, fov = env_timing(env)
+    return SimulatedHumanPilot(expert, profiles[name], dt=dt, fov_deg=fov)
