@@ -1,0 +1,41 @@
+"""Cooperation layer: the attention-gated intervention switch and the cooperative QP.
+
+``InterventionSwitch`` decides ``I`` from the pilot's and the guardian's attention centers;
+``CooperativeQP`` blends ``u_R`` and ``u_G`` under the model's constraints; the linear
+models and the condensing helpers feed the QP.
+"""
+
+from guardian_policy.coop.condensing import prediction_matrices, simulate
+from guardian_policy.coop.linear_models import (
+    LinearModel,
+    double_integrator,
+    fit_linear_model,
+    fixed_wing_model,
+    quadrotor_velocity_model,
+)
+from guardian_policy.coop.qp_layer import CooperativeQP, QPResult, QPStatus
+from guardian_policy.coop.switch import (
+    InterventionSwitch,
+    SwitchConfig,
+    SwitchOutput,
+    SwitchReason,
+    soft_intervention,
+)
+
+__all__ = [
+    "CooperativeQP",
+    "InterventionSwitch",
+    "LinearModel",
+    "QPResult",
+    "QPStatus",
+    "SwitchConfig",
+    "SwitchOutput",
+    "SwitchReason",
+    "double_integrator",
+    "fit_linear_model",
+    "fixed_wing_model",
+    "prediction_matrices",
+    "quadrotor_velocity_model",
+    "simulate",
+    "soft_intervention",
+]

@@ -1,0 +1,97 @@
+"""Where the pilot looks, as TensorDict modules the shared-autonomy policy can compose.
+
+Both sources write ``"pilot_attention_center"`` ``(*B, 2)`` (normalized (x, y), NaN when
+unknown) and ``"pilot_attention_valid"`` ``(*B,)`` bool, so the switch can handle dropouts:
+
+- :class:`GazeAttention`: measured or simulated gaze, ``"pilot_gaze"`` ``(*B, 3)`` =
+  (x, y, valid) in observation coordinates;
+- :class:`SaliencyAttention`: the VisualBackProp center of a network trained to imitate
+  the pilot (``f_R``), run on the same observation with its own recurrent state.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
+from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY
+
+PILOT_CENTER_KEY = "pilot_attention_center"
+PILOT_VALID_KEY = "pilot_attention_valid"
+PILOT_GAZE_KEY = "pilot_gaze"
+PILOT_STATE_KEY = "pilot_recurrent_state"
+PILOT_SALIENCY_KEY = "pilot_saliency"
+
+
+class GazeAttention(TensorDictModuleBase):
+    """Gaze samples -> pilot attention center and validity.
+
+    A sample is valid when its flag is set and (x, y) is finite and inside [0, 1]^2;
+    anything else (blink, dropout, looking off the display) is "attention unknown".
+    """
+
+    def __init__(self, gaze_key: str = PILOT_GAZE_KEY) -> None:
+        super().__init__()
+        self.in_keys = [gaze_key]
+        self.out_keys = [PILOT_CENTER_KEY, PILOT_VALID_KEY]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        gaze = tensordict.get(self.in_keys[0], None)
+        shape = tensordict.batch_size
+        if gaze is None:
+            center = torch.full((*shape, 2), float("nan"))
+            valid = torch.zeros(shape, dtype=torch.bool)
+        else:
+            if gaze.shape[-1] != 3:
+                raise ValueError(f"{self.in_keys[0]} must have shape (..., 3) = (x, y, valid). "
+                                 f"Got shape {tuple(gaze.shape)}.")
+            xy = gaze[..., :2].float()
+            valid = (gaze[..., 2] > 0.5) & torch.isfinite(xy).all(-1) & (xy >= 0).all(-1) & (xy <= 1).all(-1)
+            center = torch.where(valid.unsqueeze(-1), xy, torch.full_like(xy, float("nan")))
+        tensordict.set(PILOT_CENTER_KEY, center)
+        tensordict.set(PILOT_VALID_KEY, valid)
+        return tensordict
+
+
+class SaliencyAttention(TensorDictModuleBase):
+    """The pilot-imitation network's saliency center as the pilot's attention.
+
+    Args:
+        f_R: a :class:`GuardianPolicy` trained on one pilot's flights.
+        observation_key: the image key it reads (default: its config's).
+    """
+
+    def __init__(self, f_R: GuardianPolicy, observation_key: str | None = None) -> None:
+        super().__init__()
+        if not isinstance(f_R, GuardianPolicy):
+            raise TypeError(f"f_R must be a GuardianPolicy. Got {type(f_R).__name__}.")
+        if not f_R.write_saliency:
+            raise ValueError("f_R must compute its saliency (write_saliency=True): it is the pilot's attention.")
+        self.f_R = f_R
+        self.observation_key = observation_key or f_R.config.observation_key
+        self.in_keys = [self.observation_key, PILOT_STATE_KEY, IS_INIT_KEY]
+        self.out_keys = [PILOT_CENTER_KEY, PILOT_VALID_KEY, PILOT_SALIENCY_KEY, ("next", PILOT_STATE_KEY)]
+
+    def make_tensordict_primer(self):
+        """Env-side spec of ``"pilot_recurrent_state"``."""
+        from guardian_policy.policies.recurrent import state_primer
+
+        return state_primer(self.f_R.state_size, PILOT_STATE_KEY)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        sub = TensorDict({self.f_R.config.observation_key: tensordict.get(self.observation_key)},
+                         tensordict.batch_size)
+        for src, dst in ((PILOT_STATE_KEY, STATE_KEY), (IS_INIT_KEY, IS_INIT_KEY)):
+            value = tensordict.get(src, None)
+            if value is not None:
+                sub.set(dst, value)
+        with torch.no_grad():
+            self.f_R(sub)
+        center = sub.get(CENTER_KEY)
+        tensordict.set(PILOT_CENTER_KEY, center)
+        tensordict.set(PILOT_VALID_KEY, torch.isfinite(center).all(-1))
+        tensordict.set(PILOT_SALIENCY_KEY, sub.get(SALIENCY_KEY))
+        tensordict.set(("next", PILOT_STATE_KEY), sub.get(("next", STATE_KEY)))
+        return tensordict

@@ -1,0 +1,149 @@
+"""SharedAutonomyWrapper: put the guardian between a pilot and any gymnasium environment.
+
+The wrapped env's action is the pilot's command ``u_R``; the env underneath receives the
+applied control ``u`` of :class:`SharedAutonomyPolicy`. Pass ``action=None`` to ``step``
+to let the wrapper ask its ``pilot`` (``pilot.act(observation, info)``). The pilot's gaze
+(``pilot.gaze(t)``) is the attention source unless a pilot-imitation network ``f_R`` is
+given.
+
+``info`` gains ``"shared_autonomy"``: ``pilot_action``, ``guardian_action``,
+``applied_action``, ``intervention``, ``attention_distance``, ``pilot_fallback``,
+``guardian_center``, ``pilot_center``, ``qp_status`` (dict) and ``saliency`` (H, W).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from guardian_policy.coop.attention_sources import (
+    PILOT_CENTER_KEY,
+    PILOT_GAZE_KEY,
+    PILOT_STATE_KEY,
+    GazeAttention,
+    SaliencyAttention,
+)
+from guardian_policy.coop.qp_layer import CooperativeQP
+from guardian_policy.coop.shared_autonomy import (
+    DISTANCE_KEY,
+    FALLBACK_KEY,
+    GUARDIAN_ACTION_KEY,
+    INTERVENTION_KEY,
+    PILOT_ACTION_KEY,
+    QP_STATE_KEY,
+    QP_STATUS_KEY,
+    SharedAutonomyPolicy,
+)
+from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig
+from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
+from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY
+
+
+def default_qp(action_space: gym.spaces.Box, horizon: int = 10, guardian_weight: float = 50.0
+               ) -> CooperativeQP:
+    """A model-free cooperative QP on the action box: with ``I = 1`` the guardian's weight
+    50x the pilot's gives it about 98% of the authority, as the paper's "fully regulated by
+    u_G" intervention."""
+    m = int(action_space.shape[0])
+    return CooperativeQP(horizon, Q_h=torch.ones(m), Q_G=guardian_weight * torch.ones(m),
+                         u_min=torch.as_tensor(action_space.low, dtype=torch.float32),
+                         u_max=torch.as_tensor(action_space.high, dtype=torch.float32))
+
+
+class SharedAutonomyWrapper(gym.Wrapper):
+    """Shared control of ``env`` by a pilot and the guardian.
+
+    Args:
+        env: a gymnasium env with a ``Dict`` observation holding the image the guardian sees.
+        guardian: the guardian ``f_G``.
+        pilot: who flies (a :class:`~guardian_policy.pilots.Pilot`); may be None when every
+            ``step`` passes the pilot's command.
+
+    Keyword Args:
+        observation_key: the image entry of the observation (default ``"raycast"``).
+        f_R: a pilot-imitation network: its saliency replaces the pilot's gaze.
+        switch: the switch config (default: ``d_f = 0.1``, ``dt`` of the env).
+        qp: the cooperative QP (default :func:`default_qp`).
+        qp_state: ``(observation, info) -> x0`` when the QP has a linear model.
+    """
+
+    def __init__(self, env: gym.Env, guardian: GuardianPolicy, pilot: Any = None, *,
+                 observation_key: str = "raycast", f_R: GuardianPolicy | None = None,
+                 switch: SwitchConfig | None = None, qp: CooperativeQP | None = None,
+                 qp_state: Any = None) -> None:
+        super().__init__(env)
+        if not isinstance(env.observation_space, gym.spaces.Dict) or observation_key not in env.observation_space.spaces:
+            raise ValueError(f"env must have a Dict observation with {observation_key!r}. "
+                             f"Got {env.observation_space}.")
+        dt = float(getattr(env.unwrapped, "dt", 1.0 / env.metadata.get("render_fps", 20)))
+        self.dt = dt
+        self.pilot = pilot
+        self.observation_key = observation_key
+        attention = GazeAttention() if f_R is None else SaliencyAttention(f_R)
+        config = switch or SwitchConfig(d_f=0.1, dt=dt)
+        self.policy = SharedAutonomyPolicy(guardian, attention, InterventionSwitch(config),
+                                           qp or default_qp(env.action_space))
+        self.qp_state = qp_state
+        self._obs: Any = None
+        self._info: dict = {}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if self.pilot is not None:
+            self.pilot.reset(seed)
+        self.policy.switch.reset()
+        self._td = TensorDict({IS_INIT_KEY: torch.ones(1, 1, dtype=torch.bool)}, [1])
+        self._t = 0.0
+        self._obs, self._info = obs, info
+        return obs, info
+
+    def _gaze(self) -> torch.Tensor:
+        sample = self.pilot.gaze(self._t) if hasattr(self.pilot, "gaze") else None
+        if sample is None:
+            return torch.tensor([[math.nan, math.nan, 0.0]])
+        return torch.tensor([[sample.x, sample.y, float(sample.valid)]], dtype=torch.float32)
+
+    def step(self, action: Any = None):
+        if action is None:
+            if self.pilot is None:
+                raise ValueError("action must be the pilot's command when the wrapper has no pilot. Got None.")
+            action = self.pilot.act(self._obs, self._info)
+        u_R = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(1, -1))
+        td = self._td
+        td.set(self.policy.guardian.config.observation_key,
+               torch.as_tensor(np.asarray(self._obs[self.observation_key]), dtype=torch.float32)[None])
+        td.set(PILOT_ACTION_KEY, u_R)
+        td.set(PILOT_GAZE_KEY, self._gaze())
+        if self.qp_state is not None:
+            td.set(QP_STATE_KEY, torch.as_tensor(self.qp_state(self._obs, self._info), dtype=torch.float32)[None])
+        with torch.no_grad():
+            self.policy(td)
+        applied = td.get("action")[0].numpy().astype(self.env.action_space.dtype)
+        obs, reward, terminated, truncated, info = self.env.step(applied)
+        info = dict(info)
+        info["shared_autonomy"] = {
+            "pilot_action": np.asarray(action, dtype=np.float32),
+            "guardian_action": td.get(GUARDIAN_ACTION_KEY)[0].numpy(),
+            "applied_action": applied,
+            "intervention": float(td.get(INTERVENTION_KEY)[0]),
+            "attention_distance": float(td.get(DISTANCE_KEY)[0]),
+            "pilot_fallback": bool(td.get(FALLBACK_KEY)[0]),
+            "guardian_center": td.get(CENTER_KEY)[0].numpy(),
+            "pilot_center": td.get(PILOT_CENTER_KEY)[0].numpy(),
+            "qp_status": {k: v[0].item() for k, v in td.get(QP_STATUS_KEY).items()},
+            "saliency": td.get(SALIENCY_KEY)[0].numpy(),
+        }
+        # carry the recurrent states to the next step, as TorchRL's step_mdp does
+        nxt = TensorDict({IS_INIT_KEY: torch.zeros(1, 1, dtype=torch.bool),
+                          STATE_KEY: td.get(("next", STATE_KEY))}, [1])
+        if ("next", PILOT_STATE_KEY) in td.keys(True):
+            nxt.set(PILOT_STATE_KEY, td.get(("next", PILOT_STATE_KEY)))
+        self._td = nxt
+        self._t += self.dt
+        self._obs, self._info = obs, info
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,142 @@
+"""SharedAutonomyPolicy: guardian + pilot attention + intervention switch + cooperative QP.
+
+One control step (sequential mode, one step per call, as a TorchRL policy):
+
+1. the guardian ``f_G`` proposes ``u_G`` and its saliency center ``d_G``;
+2. the attention source gives the pilot's center ``d_R`` (gaze or ``f_R``'s saliency);
+3. the switch decides ``I`` from ``||d_R - d_G||`` (mismatch means intervention);
+4. the cooperative QP returns the applied ``u`` from ``u_R``, ``u_G`` and ``I``.
+
+Safe fallback: where the pilot's command is missing, NaN/inf or outside the action
+bounds, the guardian takes over that step (``I = 1`` and ``u_R := u_G``) and
+``"pilot_fallback"`` is set. A guardian saliency with no mass (no center) is read as the
+image center, so the switch still compares something.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from guardian_policy.coop.attention_sources import PILOT_CENTER_KEY, PILOT_VALID_KEY
+from guardian_policy.coop.qp_layer import CooperativeQP
+from guardian_policy.coop.switch import InterventionSwitch
+from guardian_policy.policies.modeling_guardian import ACTION_KEY, CENTER_KEY, GuardianPolicy
+from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY, resolve_recurrent_mode
+
+PILOT_ACTION_KEY = "pilot_action"
+GUARDIAN_ACTION_KEY = "guardian_action"
+INTERVENTION_KEY = "intervention"
+DISTANCE_KEY = "attention_distance"
+QP_STATUS_KEY = "qp_status"
+FALLBACK_KEY = "pilot_fallback"
+QP_STATE_KEY = "qp_state"
+
+
+class SharedAutonomyPolicy(TensorDictModuleBase):
+    """The paper's air-guardian as one TensorDict module.
+
+    Keys (``*B`` is the tensordict's batch; sequential mode only):
+
+    ===============================  =============  ============================================
+    key                              shape          meaning
+    ===============================  =============  ============================================
+    guardian observation key (in)    (*B, C, H, W)  image both pilot and guardian see
+    ``"pilot_action"`` (in)          (*B, m)        ``u_R``; missing/NaN/out of range: fallback
+    ``"pilot_gaze"`` etc. (in)                      what the attention source reads
+    ``"qp_state"`` (in)              (*B, n)        ``x0`` when the QP has a model
+    ``"action"`` (out)               (*B, m)        applied control ``u``
+    ``"guardian_action"`` (out)      (*B, m)        ``u_G``
+    ``"intervention"`` (out)         (*B,)          ``I`` in [0, 1]
+    ``"attention_distance"`` (out)   (*B,)          ``||d_R - d_G||`` (NaN: pilot attention unknown)
+    ``"pilot_fallback"`` (out)       (*B,) bool     the guardian flew because ``u_R`` was unusable
+    ``"qp_status"`` (out)            (*B,) fields   :class:`~guardian_policy.coop.QPStatus`
+    ===============================  =============  ============================================
+
+    plus the guardian's ``"saliency"``, ``"attention_center"`` and next recurrent state, and
+    the attention source's outputs. ``"is_init"`` resets the switch for those entries.
+
+    Args:
+        guardian: the guardian ``f_G``.
+        attention: a :class:`GazeAttention` or :class:`SaliencyAttention` (any module writing
+            ``"pilot_attention_center"`` and ``"pilot_attention_valid"``).
+        switch: the :class:`InterventionSwitch` (holds per-entry state across steps).
+        qp: the :class:`CooperativeQP`.
+    """
+
+    def __init__(self, guardian: GuardianPolicy, attention: TensorDictModuleBase,
+                 switch: InterventionSwitch, qp: CooperativeQP) -> None:
+        super().__init__()
+        if not isinstance(guardian, GuardianPolicy):
+            raise TypeError(f"guardian must be a GuardianPolicy. Got {type(guardian).__name__}.")
+        if not guardian.write_saliency:
+            raise ValueError("guardian must compute its saliency (write_saliency=True) to be compared.")
+        if not isinstance(switch, InterventionSwitch):
+            raise TypeError(f"switch must be an InterventionSwitch. Got {type(switch).__name__}.")
+        if not isinstance(qp, CooperativeQP):
+            raise TypeError(f"qp must be a CooperativeQP. Got {type(qp).__name__}.")
+        if qp.m != guardian.config.action_dim:
+            raise ValueError(f"qp must have m = guardian action_dim = {guardian.config.action_dim}. Got m = {qp.m}.")
+        self.guardian, self.attention, self.switch, self.qp = guardian, attention, switch, qp
+        cfg = guardian.config
+        self.register_buffer("u_low", torch.tensor(cfg.action_low), persistent=False)
+        self.register_buffer("u_high", torch.tensor(cfg.action_high), persistent=False)
+        self.in_keys = [cfg.observation_key, STATE_KEY, IS_INIT_KEY, PILOT_ACTION_KEY,
+                        *[k for k in attention.in_keys if k not in (cfg.observation_key, IS_INIT_KEY)],
+                        QP_STATE_KEY]
+        self.out_keys = [ACTION_KEY, GUARDIAN_ACTION_KEY, INTERVENTION_KEY, DISTANCE_KEY,
+                         FALLBACK_KEY, QP_STATUS_KEY, *guardian.out_keys[1:], *attention.out_keys]
+
+    def make_tensordict_primer(self):
+        """Primers for the guardian's (and a saliency source's) recurrent state."""
+        primers = [self.guardian.make_tensordict_primer()]
+        if hasattr(self.attention, "make_tensordict_primer"):
+            primers.append(self.attention.make_tensordict_primer())
+        if len(primers) == 1:
+            return primers[0]
+        from torchrl.envs.transforms import Compose
+
+        return Compose(*primers)
+
+    def _pilot_action(self, tensordict: TensorDictBase, u_G: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``u_R`` (B, m) and the fallback mask (B,) where it is missing or unusable."""
+        u_R = tensordict.get(PILOT_ACTION_KEY, None)
+        if u_R is None:
+            return u_G.detach().clone(), torch.ones(u_G.shape[0], dtype=torch.bool, device=u_G.device)
+        u_R = u_R.reshape(u_G.shape).to(u_G.dtype)
+        tol = 1e-6
+        ok = torch.isfinite(u_R).all(-1) & (u_R >= self.u_low - tol).all(-1) & (u_R <= self.u_high + tol).all(-1)
+        return torch.where(ok.unsqueeze(-1), u_R.clamp(self.u_low, self.u_high), u_G.detach()), ~ok
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if resolve_recurrent_mode(None):
+            raise RuntimeError("SharedAutonomyPolicy runs step by step: use it outside "
+                               "set_recurrent_mode(True) (its switch keeps state across steps).")
+        shape = tensordict.batch_size
+        td = tensordict.reshape(-1) if len(shape) else tensordict.unsqueeze(0)
+        self.guardian(td)
+        u_G = td.get(ACTION_KEY)
+        td.set(GUARDIAN_ACTION_KEY, u_G)
+        self.attention(td)
+        c_G = td.get(CENTER_KEY)
+        c_G = torch.where(torch.isfinite(c_G), c_G, torch.full_like(c_G, 0.5))
+        is_init = td.get(IS_INIT_KEY, None)
+        if is_init is not None and self.switch.batch_size == td.shape[0]:
+            self.switch.reset(is_init.reshape(-1).bool())
+        sw = self.switch.step(td.get(PILOT_CENTER_KEY).to(c_G.dtype), c_G,
+                              td.get(PILOT_VALID_KEY).reshape(-1))
+        u_R, fallback = self._pilot_action(td, u_G)
+        intervention = torch.where(fallback, torch.ones_like(sw.intervention), sw.intervention)
+        x0 = td.get(QP_STATE_KEY, None) if self.qp.has_model else None
+        result = self.qp(u_R, u_G, intervention.to(u_G.dtype), x0, return_status=True)
+        td.set(PILOT_ACTION_KEY, u_R)
+        td.set(ACTION_KEY, result.action)
+        td.set(INTERVENTION_KEY, intervention)
+        td.set(DISTANCE_KEY, sw.distance)
+        td.set(FALLBACK_KEY, fallback)
+        td.set(QP_STATUS_KEY, TensorDict(result.status._asdict(), td.batch_size))
+        out = td.reshape(shape) if len(shape) else td.squeeze(0)
+        if out is not tensordict:
+            tensordict.update(out)
+        return tensordict

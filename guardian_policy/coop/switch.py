@@ -1,0 +1,245 @@
+"""Attention-gated intervention switch: who flies, from where pilot and guardian look.
+
+The paper's rule, with the meaning its text and experiments give it (its equation has the
+two cases swapped): the guardian intervenes, ``I = 1``, when the weighted attention centers
+of pilot ``d_R`` and guardian ``d_G`` are further apart than ``d_f``::
+
+    I = 1  if ||d_R - d_G|| > d_f   else 0
+
+Additions that shared control needs (all optional, all per batch element):
+
+- hysteresis: enter guardian control above ``d_on``, give control back below
+  ``d_off <= d_on`` (both default to ``d_f``);
+- minimum dwell: a decision is held at least ``min_dwell_s`` seconds before it may flip
+  (counted in control steps of ``dt``);
+- stale or missing pilot attention (gaze dropout, blink, NaN center, ``pilot_valid`` False):
+  the last decision is held for at most ``max_stale_s``; after that the guardian
+  intervenes, immediately (a stale timeout overrides the dwell);
+- a soft, differentiable form ``I = sigmoid((d - d_f) / tau)`` (``mode="soft"``), for
+  training the cooperative layer; hysteresis and dwell do not apply to it, the stale rule
+  does (hold the last soft value, then 1).
+
+Centers are ``(x, y)`` in normalized image coordinates (DESIGN.md), so distances and
+thresholds are in image widths/heights.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+
+from guardian_policy.attention.centers import attention_distance
+from guardian_policy.utils.checks import check_range, check_tensor
+
+
+class SwitchReason(enum.IntEnum):
+    """Why a batch element got its decision this step (``SwitchOutput.reason``)."""
+
+    MATCH = 0  # attention centers close: the pilot flies
+    MISMATCH = 1  # attention centers apart: the guardian flies
+    DWELL = 2  # a flip was due but the minimum dwell holds the previous decision
+    STALE_HOLD = 3  # pilot attention missing, last decision held
+    STALE_TIMEOUT = 4  # pilot attention missing for longer than max_stale_s: guardian
+
+
+@dataclass
+class SwitchConfig:
+    """Configuration of ``InterventionSwitch``.
+
+    Attributes:
+        d_f: distance threshold ``d_f`` of the paper (normalized image units).
+        d_on: enter guardian control when ``d > d_on`` (default ``d_f``).
+        d_off: leave guardian control when ``d < d_off`` (default ``d_on``); ``<= d_on``.
+        min_dwell_s: minimum time a decision is held before it may flip, seconds.
+        dt: control period, seconds (dwell and staleness are counted in steps of ``dt``).
+        max_stale_s: longest time the last decision is held while the pilot's attention is
+            missing, seconds; after that the guardian takes over.
+        tau: temperature of the soft form ``sigmoid((d - d_f) / tau)``.
+        mode: ``"hard"`` (0/1 with hysteresis and dwell) or ``"soft"`` (differentiable).
+    """
+
+    # rule
+    d_f: float = 0.1
+    d_on: float | None = None
+    d_off: float | None = None
+    # timing
+    min_dwell_s: float = 0.0
+    dt: float = 0.05
+    max_stale_s: float = 0.5
+    # soft form
+    tau: float = 0.02
+    mode: str = "hard"
+
+    def __post_init__(self) -> None:
+        check_range("d_f", self.d_f, 0.0)
+        if self.d_on is None:
+            self.d_on = self.d_f
+        if self.d_off is None:
+            self.d_off = self.d_on
+        check_range("d_on", self.d_on, 0.0)
+        check_range("d_off", self.d_off, 0.0)
+        if self.d_off > self.d_on:
+            raise ValueError(f"d_off must be <= d_on. Got d_off={self.d_off}, d_on={self.d_on}.")
+        check_range("min_dwell_s", self.min_dwell_s, 0.0)
+        check_range("dt", self.dt, 0.0, None, low_open=True)
+        check_range("max_stale_s", self.max_stale_s, 0.0)
+        check_range("tau", self.tau, 0.0, None, low_open=True)
+        if self.mode not in ("hard", "soft"):
+            raise ValueError(f"mode must be one of 'hard', 'soft'. Got {self.mode!r}.")
+
+    @property
+    def dwell_steps(self) -> int:
+        """Minimum dwell in control steps."""
+        return math.ceil(self.min_dwell_s / self.dt - 1e-9)
+
+    @property
+    def stale_steps(self) -> int:
+        """Longest run of missing-attention steps that still holds the last decision."""
+        return math.floor(self.max_stale_s / self.dt + 1e-9)
+
+
+class SwitchOutput(NamedTuple):
+    """One step of the switch, all ``(B,)``.
+
+    Attributes:
+        intervention: ``I`` as float (0/1 in hard mode, (0, 1) in soft mode).
+        distance: ``||d_R - d_G||``; NaN where the pilot's attention is missing.
+        stale: the pilot's attention was missing this step.
+        reason: ``SwitchReason`` codes (int64).
+    """
+
+    intervention: torch.Tensor
+    distance: torch.Tensor
+    stale: torch.Tensor
+    reason: torch.Tensor
+
+
+def soft_intervention(distance: torch.Tensor, d_f: float, tau: float) -> torch.Tensor:
+    """Soft, differentiable intervention ``sigmoid((d - d_f) / tau)``."""
+    return torch.sigmoid((distance - d_f) / tau)
+
+
+class InterventionSwitch:
+    """Batched, stateful intervention switch (one state per environment).
+
+    Args:
+        config: a ``SwitchConfig`` (defaults if None).
+
+    State (created on the first ``step`` with the batch size and device of its inputs):
+    current decision, steps since the last flip, consecutive steps of missing attention.
+    ``reset(mask)`` returns the masked elements to the start state: pilot in control, free
+    to switch, attention fresh.
+
+    Examples:
+        >>> import torch
+        >>> sw = InterventionSwitch(SwitchConfig(d_f=0.1))
+        >>> out = sw.step(torch.tensor([[0.5, 0.5], [0.1, 0.1]]), torch.full((2, 2), 0.5))
+        >>> out.intervention.tolist()
+        [0.0, 1.0]
+    """
+
+    def __init__(self, config: SwitchConfig | None = None) -> None:
+        if config is not None and not isinstance(config, SwitchConfig):
+            raise TypeError(f"config must be a SwitchConfig or None. Got {type(config).__name__}.")
+        self.config = config or SwitchConfig()
+        self._I: torch.Tensor | None = None  # (B,) float, last decision
+        self._since_flip: torch.Tensor | None = None  # (B,) int64 steps
+        self._stale: torch.Tensor | None = None  # (B,) int64 steps
+
+    @property
+    def batch_size(self) -> int | None:
+        """Batch size of the current state (None before the first step)."""
+        return None if self._I is None else self._I.shape[0]
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Reset all elements (``mask=None``) or those where ``mask`` ``(B,)`` is True."""
+        if mask is None or self._I is None:
+            if mask is not None:
+                check_tensor("mask", mask, ndim=1, floating=False)
+            self._I = self._since_flip = self._stale = None
+            return
+        check_tensor("mask", mask, ndim=1, floating=False)
+        if mask.dtype != torch.bool or mask.shape[0] != self._I.shape[0]:
+            raise ValueError(f"mask must be a bool tensor of shape ({self._I.shape[0]},). "
+                             f"Got {mask.dtype} of shape {tuple(mask.shape)}.")
+        mask = mask.to(self._I.device)
+        self._I = torch.where(mask, torch.zeros_like(self._I), self._I)
+        big = torch.full_like(self._since_flip, 1 << 40)
+        self._since_flip = torch.where(mask, big, self._since_flip)
+        self._stale = torch.where(mask, torch.zeros_like(self._stale), self._stale)
+
+    def _init_state(self, B: int, like: torch.Tensor) -> None:
+        self._I = torch.zeros(B, dtype=like.dtype, device=like.device)
+        self._since_flip = torch.full((B,), 1 << 40, dtype=torch.int64, device=like.device)
+        self._stale = torch.zeros(B, dtype=torch.int64, device=like.device)
+
+    def step(self, pilot_center: torch.Tensor, guardian_center: torch.Tensor,
+             pilot_valid: torch.Tensor | None = None) -> SwitchOutput:
+        """Advance one control step.
+
+        Args:
+            pilot_center: ``d_R`` ``(B, 2)``; NaN rows mean missing attention.
+            guardian_center: ``d_G`` ``(B, 2)``, finite.
+            pilot_valid: optional ``(B,)`` bool, False where the pilot's attention is
+                invalid (eye tracker lost the gaze, ...).
+
+        Returns:
+            A ``SwitchOutput``; ``intervention`` keeps the gradient of the centers in soft
+            mode.
+        """
+        check_tensor("pilot_center", pilot_center, ndim=2, shape=(2,), finite=False)
+        check_tensor("guardian_center", guardian_center, ndim=2, shape=(2,))
+        B = pilot_center.shape[0]
+        if guardian_center.shape[0] != B:
+            raise ValueError(f"guardian_center must have shape ({B}, 2). "
+                             f"Got shape {tuple(guardian_center.shape)}.")
+        valid = torch.isfinite(pilot_center).all(-1)
+        if pilot_valid is not None:
+            check_tensor("pilot_valid", pilot_valid, ndim=1, floating=False)
+            if pilot_valid.dtype != torch.bool or pilot_valid.shape[0] != B:
+                raise ValueError(f"pilot_valid must be a bool tensor of shape ({B},). "
+                                 f"Got {pilot_valid.dtype} of shape {tuple(pilot_valid.shape)}.")
+            valid = valid & pilot_valid.to(valid.device)
+        if self._I is None:
+            self._init_state(B, pilot_center)
+        elif self._I.shape[0] != B:
+            raise ValueError(f"pilot_center must have batch size {self._I.shape[0]} (the "
+                             f"switch's state); call reset() to change it. Got {B}.")
+        cfg = self.config
+        safe_R = torch.where(valid.unsqueeze(-1), pilot_center, guardian_center)
+        d = attention_distance(safe_R, guardian_center)  # 0 where invalid, masked below
+        distance = torch.where(valid, d, torch.full_like(d, float("nan")))
+        self._stale = torch.where(valid, torch.zeros_like(self._stale), self._stale + 1)
+        timeout = self._stale > cfg.stale_steps
+        hold = ~valid & ~timeout
+        prev = self._I.detach()
+        one = torch.ones_like(prev)
+        if cfg.mode == "soft":
+            I_valid = soft_intervention(d, cfg.d_f, cfg.tau)
+            I = torch.where(valid, I_valid, torch.where(timeout, one, prev))
+            reason = torch.where(I_valid > 0.5, SwitchReason.MISMATCH, SwitchReason.MATCH)
+            self._I = I.detach()
+        else:
+            on = prev > 0.5
+            # Hysteresis: the threshold depends on who flies now.
+            want = torch.where(on, ~(d < cfg.d_off), d > cfg.d_on)
+            want = torch.where(valid, want, torch.where(timeout, True, on))
+            flip = want != on
+            self._since_flip = self._since_flip + 1
+            blocked = flip & (self._since_flip < cfg.dwell_steps) & ~timeout
+            new_on = torch.where(blocked, on, want)
+            self._since_flip = torch.where(new_on != on, torch.zeros_like(self._since_flip),
+                                           self._since_flip)
+            I = new_on.to(prev.dtype)
+            reason = torch.where(new_on, SwitchReason.MISMATCH, SwitchReason.MATCH)
+            reason = torch.where(blocked, SwitchReason.DWELL, reason)
+            self._I = I
+        reason = torch.where(hold, SwitchReason.STALE_HOLD, reason)
+        reason = torch.where(timeout, SwitchReason.STALE_TIMEOUT, reason).to(torch.int64)
+        return SwitchOutput(intervention=I, distance=distance, stale=~valid, reason=reason)
+
+    __call__ = step

@@ -1,0 +1,119 @@
+"""InterventionSwitch: the paper's rule (text's meaning), hysteresis, dwell, stale attention."""
+
+import math
+
+import pytest
+import torch
+
+from guardian_policy.coop import InterventionSwitch, SwitchConfig, SwitchReason
+
+
+def _run(sw, distances, valid=None):
+    """Feed distances along x (guardian at the origin); returns the decisions per step."""
+    out = []
+    for k, d in enumerate(distances):
+        pilot = torch.tensor([[d, 0.0]]) if d is not None else torch.full((1, 2), float("nan"))
+        v = None if valid is None else torch.tensor([valid[k]])
+        out.append(sw.step(pilot, torch.zeros(1, 2), v))
+    return out
+
+
+def test_mismatch_means_intervention():
+    sw = InterventionSwitch(SwitchConfig(d_f=0.1))
+    pilot = torch.tensor([[0.55, 0.5], [0.5, 0.75], [0.5, 0.5]])
+    out = sw.step(pilot, torch.full((3, 2), 0.5))
+    assert out.intervention.tolist() == [0.0, 1.0, 0.0]
+    torch.testing.assert_close(out.distance, torch.tensor([0.05, 0.25, 0.0]))
+    assert out.reason.tolist() == [SwitchReason.MATCH, SwitchReason.MISMATCH, SwitchReason.MATCH]
+
+
+def test_hysteresis():
+    sw = InterventionSwitch(SwitchConfig(d_on=0.2, d_off=0.1))
+    ds = [0.15, 0.25, 0.15, 0.12, 0.05, 0.15, 0.21]
+    got = [o.intervention.item() for o in _run(sw, ds)]
+    # enters above d_on only, leaves below d_off only
+    assert got == [0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0]
+
+
+def test_min_dwell():
+    cfg = SwitchConfig(d_f=0.1, min_dwell_s=0.2, dt=0.05)  # 4 steps
+    sw = InterventionSwitch(cfg)
+    ds = [0.3, 0.0, 0.0, 0.0, 0.0, 0.3, 0.3]
+    outs = _run(sw, ds)
+    got = [o.intervention.item() for o in outs]
+    # switched on at step 0, held for 4 steps (0.2 s) although attention matched again
+    assert got == [1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+    assert [o.reason.item() for o in outs[1:4]] == [SwitchReason.DWELL] * 3
+    # the flip back at step 4 starts a new dwell: the mismatch at 5, 6 is held off too
+    assert [o.reason.item() for o in outs[5:7]] == [SwitchReason.DWELL] * 2
+
+
+def test_stale_attention_holds_then_intervenes():
+    cfg = SwitchConfig(d_f=0.1, dt=0.05, max_stale_s=0.15, min_dwell_s=1.0)  # hold 3 steps
+    sw = InterventionSwitch(cfg)
+    ds = [0.0, None, None, None, None, 0.0]
+    outs = _run(sw, ds)
+    assert [o.intervention.item() for o in outs] == [0.0, 0.0, 0.0, 0.0, 1.0, 1.0]
+    assert [o.reason.item() for o in outs[1:5]] == [SwitchReason.STALE_HOLD] * 3 + [
+        SwitchReason.STALE_TIMEOUT]
+    assert math.isnan(outs[2].distance.item()) and outs[2].stale.item()
+    # the validity flag counts as missing attention too, on finite centers
+    sw = InterventionSwitch(cfg)
+    outs = _run(sw, [0.0] * 5, valid=[True, False, False, False, False])
+    assert [o.intervention.item() for o in outs] == [0.0, 0.0, 0.0, 0.0, 1.0]
+
+
+def test_batched_state_and_reset_mask():
+    sw = InterventionSwitch(SwitchConfig(d_on=0.2, d_off=0.1))
+    g = torch.zeros(2, 2)
+    sw.step(torch.tensor([[0.3, 0.0], [0.3, 0.0]]), g)
+    sw.reset(torch.tensor([True, False]))
+    out = sw.step(torch.tensor([[0.15, 0.0], [0.15, 0.0]]), g)
+    assert out.intervention.tolist() == [0.0, 1.0]  # element 0 forgot it was intervening
+    sw.reset()
+    assert sw.batch_size is None
+    out = sw.step(torch.zeros(3, 2), torch.zeros(3, 2))
+    assert out.intervention.tolist() == [0.0] * 3
+
+
+def test_soft_form_and_gradient():
+    cfg = SwitchConfig(d_f=0.1, tau=0.05, mode="soft")
+    sw = InterventionSwitch(cfg)
+    pilot = torch.tensor([[0.3, 0.4], [0.1, 0.0]], dtype=torch.float64, requires_grad=True)
+    guard = torch.zeros(2, 2, dtype=torch.float64)
+    out = sw.step(pilot, guard)
+    d = torch.tensor([0.5, 0.1], dtype=torch.float64)
+    torch.testing.assert_close(out.intervention.detach(), torch.sigmoid((d - 0.1) / 0.05))
+    out.intervention.sum().backward()
+    s = torch.sigmoid((d - 0.1) / 0.05)
+    expect = (s * (1 - s) / 0.05).unsqueeze(-1) * pilot.detach() / d.unsqueeze(-1)
+    torch.testing.assert_close(pilot.grad, expect)
+    assert torch.autograd.gradcheck(lambda p: InterventionSwitch(cfg).step(p, guard).intervention,
+                                    (pilot.detach().clone().requires_grad_(),))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(d_on=0.1, d_off=0.2), "d_off"),
+    (dict(dt=0.0), "dt"),
+    (dict(tau=-1.0), "tau"),
+    (dict(mode="fuzzy"), "mode"),
+    (dict(max_stale_s=-0.1), "max_stale_s"),
+])
+def test_bad_config(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SwitchConfig(**kwargs)
+
+
+def test_bad_step_arguments():
+    sw = InterventionSwitch()
+    with pytest.raises(ValueError, match="pilot_center"):
+        sw.step(torch.zeros(2, 3), torch.zeros(2, 2))
+    with pytest.raises(ValueError, match="guardian_center"):
+        sw.step(torch.zeros(2, 2), torch.full((2, 2), float("nan")))
+    with pytest.raises(ValueError, match="pilot_valid"):
+        sw.step(torch.zeros(2, 2), torch.zeros(2, 2), torch.ones(2, dtype=torch.int64))
+    with pytest.raises(TypeError, match="config"):
+        InterventionSwitch({"d_f": 0.1})
+    sw.step(torch.zeros(2, 2), torch.zeros(2, 2))
+    with pytest.raises(ValueError, match="pilot_center"):
+        sw.step(torch.zeros(3, 2), torch.zeros(3, 2))
