@@ -1,0 +1,30 @@
+"""Environments: CanyonRun (JSBSim fixed-wing canyon flight).
+
+Importing this package registers the gymnasium ids below; nothing heavy (JSBSim, trimesh,
+Embree) is imported until an env is made.
+
+| id | class |
+|---|---|
+| ``guardian_policy/CanyonRun-v0`` | :class:`guardian_policy.envs.canyon.canyon_run.CanyonRunEnv` |
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+CANYON_RUN_ID = "guardian_policy/CanyonRun-v0"
+
+
+def register_envs() -> None:
+    """Register the package's envs with gymnasium (safe to call more than once)."""
+    if CANYON_RUN_ID not in gym.registry:
+        gym.register(
+            id=CANYON_RUN_ID,
+            entry_point="guardian_policy.envs.canyon.canyon_run:CanyonRunEnv",
+            disable_env_checker=False,
+        )
+
+
+register_envs()
+
+__all__ = ["CANYON_RUN_ID", "register_envs"]

@@ -1,0 +1,101 @@
+"""Evaluate :class:`~guardian_policy.envs.canyon.expert.CanyonExpert` on held-out seeds.
+
+    python -m guardian_policy.envs.canyon.evaluate_expert --episodes 100 --mode regular
+
+Seeds ``first_seed .. first_seed + episodes - 1`` (default 0..99, the held-out evaluation
+seeds; the expert was tuned on seeds >= 10_000). Reports the crash rate ("risk level",
+the paper's failure rate over the same flight distance), the fraction of waypoints caught
+and the paper's reward (0.5 per waypoint + 0.0001 per step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+
+def evaluate(episodes: int = 100, mode: str = "regular", first_seed: int = 0,
+             aircraft: str = "f16", progress: bool = True, **env_kwargs: Any) -> dict[str, Any]:
+    """Fly the expert on ``episodes`` consecutive seeds; return summary figures.
+
+    Returns:
+        dict with ``crash_rate``, ``waypoint_fraction``, ``mean_reward``, ``std_reward``,
+        ``mean_steps``, ``crash_causes`` (cause -> count), ``episodes`` and per-episode
+        ``per_episode`` records (seed, reward, steps, caught, total, crash_cause).
+    """
+    from tqdm import tqdm
+
+    from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
+    from guardian_policy.envs.canyon.expert import CanyonExpert
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be a positive integer. Got {episodes}.")
+    env = CanyonRunEnv(mode=mode, aircraft=aircraft, **env_kwargs)
+    expert = CanyonExpert()
+    records = []
+    t0 = time.perf_counter()
+    bar = tqdm(range(first_seed, first_seed + episodes), disable=not progress,
+               desc=f"expert {mode}", unit="ep")
+    for seed in bar:
+        obs, info = env.reset(seed=seed)
+        expert.reset()
+        total, steps = 0.0, 0
+        while True:
+            obs, r, term, trunc, info = env.step(expert.act(obs, info))
+            total += r
+            steps += 1
+            if term or trunc:
+                break
+        records.append({"seed": seed, "reward": total, "steps": steps,
+                        "caught": info["waypoints_caught"], "total": info["waypoints_total"],
+                        "crash_cause": info["crash_cause"], "distance": info["distance"]})
+        n_crash = sum(bool(x["crash_cause"]) for x in records)
+        bar.set_postfix(crash=f"{n_crash}/{len(records)}")
+    env.close()
+    rewards = np.array([x["reward"] for x in records])
+    caught = sum(x["caught"] for x in records)
+    total = sum(x["total"] for x in records)
+    causes = collections.Counter(x["crash_cause"] for x in records if x["crash_cause"])
+    return {
+        "mode": mode, "aircraft": aircraft, "episodes": episodes,
+        "seeds": [first_seed, first_seed + episodes - 1],
+        "crash_rate": sum(bool(x["crash_cause"]) for x in records) / episodes,
+        "waypoint_fraction": caught / max(total, 1),
+        "mean_reward": float(rewards.mean()), "std_reward": float(rewards.std()),
+        "mean_steps": float(np.mean([x["steps"] for x in records])),
+        "crash_causes": dict(causes), "wall_s": time.perf_counter() - t0,
+        "per_episode": records,
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """CLI entry point; prints a summary and returns :func:`evaluate`'s figures."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--episodes", type=int, default=100, help="number of seeds")
+    ap.add_argument("--mode", default="regular", choices=["regular", "narrow", "gaps"])
+    ap.add_argument("--first-seed", type=int, default=0, help="first seed (held-out: 0)")
+    ap.add_argument("--aircraft", default="f16", choices=["f16", "c172x"])
+    ap.add_argument("--json", default=None, help="also write the figures to this file")
+    ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    args = ap.parse_args(argv)
+    res = evaluate(args.episodes, args.mode, args.first_seed, args.aircraft,
+                   progress=not args.no_progress)
+    print(f"mode={res['mode']} aircraft={res['aircraft']} seeds {res['seeds'][0]}.."
+          f"{res['seeds'][1]}")
+    print(f"crash rate        {res['crash_rate']:.3f}  causes {res['crash_causes']}")
+    print(f"waypoints caught  {res['waypoint_fraction']:.3f}")
+    print(f"reward            {res['mean_reward']:.3f} +- {res['std_reward']:.3f}")
+    print(f"steps / episode   {res['mean_steps']:.0f}   wall {res['wall_s']:.1f} s")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=1)
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,156 @@
+"""Ray-cast "lidar image" of the canyon from the aircraft's pose (trimesh + embreex).
+
+The image is ``(3, rows, cols)`` float32 in [0, 1]:
+
+- channel 0: ``1 - distance / max_range`` of the first hit, 0 where nothing is hit
+  within ``max_range``;
+- channel 1: 1 where the first hit is a waypoint sphere;
+- channel 2: 1 where the first hit is an obstacle.
+
+Row 0 looks up (``+fov_v / 2`` above the nose), column 0 looks left (``-fov_h / 2``), in
+the aircraft's body frame, so the image rolls with the aircraft as a cockpit view does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import trimesh
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+from guardian_policy.envs.canyon.frames import body_to_world
+
+GEOM_TERRAIN, GEOM_OBSTACLE = 0, 1
+__all__ = ["EmbreeScene", "RayCaster", "body_ray_directions", "body_to_world", "ray_spheres"]
+
+
+def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float
+                        ) -> np.ndarray:
+    """Unit ray directions ``(rows * cols, 3)`` in the body frame (x fwd, y right, z down).
+
+    Rays are spaced evenly in azimuth and elevation; row-major, row 0 at the top.
+    """
+    az = np.radians(np.linspace(-fov_h_deg / 2, fov_h_deg / 2, cols))
+    el = np.radians(np.linspace(fov_v_deg / 2, -fov_v_deg / 2, rows))
+    el_g, az_g = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), -np.sin(el_g)],
+                 axis=-1)
+    return d.reshape(-1, 3)
+
+
+class EmbreeScene:
+    """Terrain and obstacle meshes in one Embree scene; geometry id 0 terrain, 1 obstacles."""
+
+    def __init__(self, terrain: trimesh.Trimesh, obstacles: trimesh.Trimesh | None) -> None:
+        self._scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(self._scene, terrain.vertices[terrain.faces].astype(np.float32))
+        self.face_normals = [terrain.face_normals]
+        if obstacles is not None:
+            TriangleMesh(self._scene, obstacles.vertices[obstacles.faces].astype(np.float32))
+            self.face_normals.append(obstacles.face_normals)
+
+    def run(self, origins: np.ndarray, directions: np.ndarray, dists: np.ndarray
+            ) -> dict[str, np.ndarray]:
+        """:meth:`cast` without conversions: contiguous float32 ``(n, 3)`` inputs and the
+        ray lengths ``dists`` ``(n,)`` float32 (copied, Embree writes into its input)."""
+        return self._scene.run(origins, directions, dists=dists.copy(), output=1)
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, max_range: float
+             ) -> dict[str, np.ndarray]:
+        """One batched Embree query. Returns ``tfar`` (m, ``max_range`` when missed),
+        ``geomID`` and ``primID`` (``-1`` when missed), each ``(n,)``."""
+        dists = np.full(len(directions), max_range, dtype=np.float32)
+        return self._scene.run(np.ascontiguousarray(origins, dtype=np.float32),
+                               np.ascontiguousarray(directions, dtype=np.float32),
+                               dists=dists, output=1)
+
+
+def ray_spheres(origin: np.ndarray, directions: np.ndarray, centers: np.ndarray,
+                radius: float) -> np.ndarray:
+    """Distance along each ray to the nearest of ``centers`` (``(k, 3)``), inf if none.
+
+    Waypoints are tested analytically rather than meshed, so caught ones simply drop out
+    of the list instead of forcing an Embree scene rebuild.
+    """
+    if len(centers) == 0:
+        return np.full(len(directions), np.inf)
+    oc = centers - origin  # (k, 3)
+    b = directions @ oc.T  # (n, k)
+    disc = b * b - (np.einsum("ij,ij->i", oc, oc) - radius * radius)[None, :]
+    with np.errstate(invalid="ignore"):
+        t = b - np.sqrt(disc)
+    t = np.where((disc >= 0) & (t > 0), t, np.inf)
+    return t.min(axis=1)
+
+
+class RayCaster:
+    """The observation image of :mod:`guardian_policy.envs.canyon`.
+
+    Args:
+        rows, cols: image size.
+        fov_h_deg, fov_v_deg: horizontal and vertical field of view (degrees).
+        max_range: ray length (m); farther surfaces read as 0.
+    """
+
+    def __init__(self, rows: int = 19, cols: int = 33, fov_h_deg: float = 120.0,
+                 fov_v_deg: float = 60.0, max_range: float = 800.0) -> None:
+        self.rows, self.cols, self.max_range = rows, cols, float(max_range)
+        self.dirs_body = body_ray_directions(rows, cols, fov_h_deg, fov_v_deg)  # (n, 3)
+        self._dirs32 = self.dirs_body.astype(np.float32)
+        self._origins = np.zeros_like(self._dirs32)
+        self._dists = np.full(len(self._dirs32), self.max_range, dtype=np.float32)
+        self.scene: EmbreeScene | None = None
+
+    def set_scene(self, scene: EmbreeScene) -> None:
+        self.scene = scene
+
+    def image(self, position: np.ndarray, rotation: np.ndarray, waypoints: np.ndarray,
+              waypoint_radius: float) -> np.ndarray:
+        """Cast from ``position`` ``(3,)`` with body->world ``rotation`` ``(3, 3)``.
+
+        Args:
+            waypoints: ``(k, 3)`` world centers of the waypoints still to be caught.
+
+        Returns:
+            ``(3, rows, cols)`` float32 image (see the module docstring).
+        """
+        if self.scene is None:
+            raise RuntimeError("RayCaster.set_scene must be called before image().")
+        # float32 throughout the mesh part (Embree's type), buffers reused across steps.
+        dirs = self._dirs32 @ rotation.T.astype(np.float32)  # (n, 3) world
+        self._origins[:] = position
+        hit = self.scene.run(self._origins, dirs, self._dists)
+        geom = hit["geomID"]
+        t_mesh = np.where(geom >= 0, hit["tfar"], np.float32(np.inf))
+        img = np.empty((3, self.rows * self.cols), dtype=np.float32)
+        if len(waypoints):
+            rel = waypoints - position
+            ahead = ((np.einsum("ij,ij->i", rel, rel) < (self.max_range + waypoint_radius) ** 2)
+                     & (rel @ rotation[:, 0] > -waypoint_radius))
+            near = waypoints[ahead]
+        else:
+            near = waypoints
+        if len(near):
+            t_wp = np.full(len(dirs), np.inf, dtype=np.float32)
+            for c in near:
+                # Only the rays inside the sphere's angular radius can hit it.
+                oc = c - position
+                dist = float(np.sqrt(oc @ oc))
+                cos_max = math.sqrt(max(1.0 - (waypoint_radius / dist) ** 2, 0.0)) \
+                    if dist > waypoint_radius else -1.0
+                idx = np.flatnonzero(dirs @ (oc / dist).astype(np.float32) >= cos_max)
+                if len(idx):
+                    t_wp[idx] = np.minimum(t_wp[idx], ray_spheres(
+                        position, dirs[idx].astype(np.float64), c[None], waypoint_radius))
+            t_wp[t_wp >= self.max_range] = np.inf
+            t = np.minimum(t_mesh, t_wp)
+            img[1] = t_wp < t_mesh
+            img[2] = (geom == GEOM_OBSTACLE) & (t_mesh <= t_wp)
+        else:
+            t = t_mesh
+            img[1] = 0.0
+            img[2] = geom == GEOM_OBSTACLE
+        img[0] = np.where(t < self.max_range, 1.0 - t / np.float32(self.max_range), 0.0)
+        return img.reshape(3, self.rows, self.cols)

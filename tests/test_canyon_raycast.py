@@ -1,0 +1,70 @@
+"""Ray image against geometry built by hand: a wall, an obstacle and a waypoint."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from guardian_policy.envs.canyon.raycast import (
+    EmbreeScene,
+    RayCaster,
+    body_ray_directions,
+    body_to_world,
+)
+
+
+def _wall(x: float) -> trimesh.Trimesh:
+    """A 2 km x 2 km wall facing -x at ``x`` metres (world east)."""
+    box = trimesh.creation.box((2.0, 2000.0, 2000.0))
+    box.apply_translation((x + 1.0, 0.0, 0.0))
+    return box
+
+
+def test_center_ray_looks_along_the_nose():
+    d = body_ray_directions(19, 33, 120.0, 60.0)
+    assert d.shape == (19 * 33, 3)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0)
+    np.testing.assert_allclose(d[9 * 33 + 16], [1.0, 0.0, 0.0], atol=1e-12)
+    assert d[0, 2] < 0 and d[0, 1] < 0  # row 0 looks up, column 0 looks left
+
+
+def test_body_to_world_heading_east_and_roll():
+    rot = body_to_world(0.0, 0.0, math.pi / 2)  # heading east
+    np.testing.assert_allclose(rot @ [1, 0, 0], [1, 0, 0], atol=1e-12)  # nose east
+    np.testing.assert_allclose(rot @ [0, 1, 0], [0, -1, 0], atol=1e-12)  # right wing south
+    np.testing.assert_allclose(rot @ [0, 0, 1], [0, 0, -1], atol=1e-12)  # body down = down
+    rot = body_to_world(math.pi / 2, 0.0, 0.0)  # north, rolled right 90 deg
+    np.testing.assert_allclose(rot @ [0, 1, 0], [0, 0, -1], atol=1e-12)  # right wing down
+
+
+@pytest.mark.parametrize("distance", [100.0, 250.0, 600.0])
+def test_wall_ahead_is_seen_at_the_right_distance(distance):
+    caster = RayCaster(19, 33, 120.0, 60.0, max_range=800.0)
+    caster.set_scene(EmbreeScene(_wall(distance), None))
+    img = caster.image(np.zeros(3), body_to_world(0.0, 0.0, math.pi / 2), np.zeros((0, 3)), 10.0)
+    assert img.shape == (3, 19, 33) and img.dtype == np.float32
+    assert img[0, 9, 16] == pytest.approx(1.0 - distance / 800.0, abs=1e-4)
+    # Off-axis rays hit the plane farther away: distance / cos(angle).
+    d = body_ray_directions(19, 33, 120.0, 60.0)[9 * 33 + 20]
+    assert img[0, 9, 20] == pytest.approx(1.0 - distance / d[0] / 800.0, abs=1e-4)
+    assert img[1].sum() == 0 and img[2].sum() == 0
+
+
+def test_nothing_in_range_reads_zero_and_obstacle_and_waypoint_masks():
+    caster = RayCaster(19, 33, 120.0, 60.0, max_range=800.0)
+    caster.set_scene(EmbreeScene(_wall(900.0), _wall(300.0).apply_translation((0, 0, 1040.0))))
+    east = body_to_world(0.0, 0.0, math.pi / 2)
+    img = caster.image(np.zeros(3), east, np.zeros((0, 3)), 10.0)
+    assert img[0, 9, 16] == 0.0  # wall beyond max_range
+    assert img[2].sum() > 0 and img[2, 0, 16] == 1.0  # obstacle above the nose
+    assert img[0, 0, 16] > 0.0
+    wp = np.array([[200.0, 0.0, 0.0]])
+    img = caster.image(np.zeros(3), east, wp, 10.0)
+    assert img[1, 9, 16] == 1.0
+    assert img[0, 9, 16] == pytest.approx(1.0 - 190.0 / 800.0, abs=1e-4)  # sphere front
+    # A waypoint behind the aircraft is not drawn.
+    img = caster.image(np.zeros(3), east, -wp, 10.0)
+    assert img[1].sum() == 0
