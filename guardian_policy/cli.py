@@ -2,6 +2,7 @@
 
     guardian-policy bench {attention,qp,env,all} [options]   benchmarks, figures side by side
     guardian-policy demo [--out DIR]                         the main job (see README)
+    guardian-policy play canyon --guardian PATH              fly yourself with the guardian
 
 Each subcommand's own ``--help`` lists its options and their defaults.
 """
@@ -11,7 +12,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
+
+# torch's and proxsuite's OpenMP pools spin while idle and steal each other's cores unless
+# told to wait passively; it must be set before either library loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 #: benchmark name -> module with ``main(argv) -> dict``
 BENCHMARKS = {
@@ -38,9 +44,16 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from guardian_policy.demo import run_demo
+    from guardian_policy.apps.demo import run_demo
 
-    run_demo(out=args.out, episodes=args.episodes, seed=args.seed)
+    run_demo(out=args.out, episodes=args.episodes, seed=args.seed, workers=args.workers)
+    return 0
+
+
+def _play(args: argparse.Namespace) -> int:
+    from guardian_policy.apps.play import run
+
+    print(json.dumps(run(args), indent=2))
     return 0
 
 
@@ -61,11 +74,18 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark")
     bench.set_defaults(func=_bench)
 
-    demo = sub.add_parser("demo", help="the main job: fly CanyonRun with and without the guardian")
+    demo = sub.add_parser("demo", help="the main job (see README)")
     demo.add_argument("--out", default="outputs/demo", help="output folder (default outputs/demo)")
-    demo.add_argument("--episodes", type=int, default=None, help="episodes per condition")
-    demo.add_argument("--seed", type=int, default=None, help="first evaluation seed")
+    demo.add_argument("--episodes", type=int, default=None, help="episodes per pilot (default 20)")
+    demo.add_argument("--seed", type=int, default=None, help="first evaluation seed (default 0)")
+    demo.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     demo.set_defaults(func=_demo)
+
+    from guardian_policy.apps.play import add_arguments as play_arguments
+
+    play = sub.add_parser("play", help="fly yourself with the guardian in the loop")
+    play_arguments(play)
+    play.set_defaults(func=_play)
     return parser
 
 

@@ -7,8 +7,8 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from guardian_policy.coop import CooperativeQP, double_integrator, simulate
-from guardian_policy.coop import qp_layer as qp_layer_mod
+from guardian_policy.coop import CooperativeQP, batch_qp, double_integrator, qp_core, simulate
+from guardian_policy.coop.qp_layer import PATH_NAMES
 
 H, M, DT = 6, 2, 0.1
 MODEL = double_integrator(DT, 2)
@@ -222,7 +222,12 @@ def test_dtype_device_and_no_nan_fallback(monkeypatch):
     uR = torch.full((2, M), 3.0)
     out = layer(uR, -uR, torch.ones(2))
     assert out.dtype == torch.float32 and out.device == uR.device
-    real = qp_layer_mod.solve_batch
+    # ProxQP's answer made unusable: non-diagonal Q_G (no closed form) and refine="never"
+    # (no shortcut), so every element goes to the patched solver
+    QG = torch.tensor([[1.0, 0.5], [0.5, 1.0]])
+    layer = CooperativeQP(H, 1.0 * torch.ones(M), QG, -torch.ones(M), torch.ones(M),
+                          refine="never")
+    real = batch_qp.solve_batch
 
     def broken(*args):
         sol = real(*args)
@@ -231,11 +236,100 @@ def test_dtype_device_and_no_nan_fallback(monkeypatch):
         sol.solved[:] = False
         return sol
 
-    monkeypatch.setattr(qp_layer_mod, "solve_batch", broken)
+    monkeypatch.setattr(batch_qp, "solve_batch", broken)
     res = layer(uR, uR * 0.1, torch.ones(2), return_status=True)
     assert torch.isfinite(res.action).all() and (res.action.abs() <= 1).all()
     assert res.status.fallback.all() and not res.status.solved.any()
+    assert (res.status.path == PATH_NAMES.index("fallback")).all()
     torch.testing.assert_close(res.action, torch.ones(2, M))
+
+
+def test_uncertified_shortcut_falls_back_to_proxqp(monkeypatch):
+    rng = np.random.default_rng(6)
+    pb = _random_batch(rng, 8, feasible=True)
+    t = torch.from_numpy
+    args = (t(pb["uR"]), t(pb["uG"]), t(pb["I"]), t(pb["x0"]))
+    good = _layer_for(pb)(*args, return_plan=True, return_status=True)
+    assert (good.status.path == PATH_NAMES.index("active_set")).sum() >= 6
+    real = qp_core.solve_active_set
+
+    def garbage(*a, **k):  # a wrong active set that claims nothing: must not be trusted
+        res = real(*a, **k)
+        res.point.x[:] += 1.0
+        return res._replace(ok=np.zeros_like(res.ok))
+
+    monkeypatch.setattr(qp_core, "solve_active_set", garbage)
+    res = _layer_for(pb)(*args, return_plan=True, return_status=True)
+    assert (res.status.path == PATH_NAMES.index("proxqp")).all() and res.status.solved.all()
+    torch.testing.assert_close(res.plan, good.plan, atol=1e-7, rtol=0)
+
+
+def test_closed_form_path_is_exact():
+    rng = np.random.default_rng(7)
+    B = 30
+    qh, qg = rng.uniform(0.5, 2.0, M), rng.uniform(0.0, 5.0, M)
+    uR, uG = rng.uniform(-3, 3, (B, H, M)), rng.uniform(-3, 3, (B, H, M))
+    I = rng.uniform(0, 1, B) * (rng.uniform(size=B) > 0.3)
+    t = torch.from_numpy
+    layer = CooperativeQP(H, t(qh), t(qg), -torch.ones(M), 0.5 * torch.ones(M))
+    general = CooperativeQP(H, t(qh), t(qg), -torch.ones(M), 0.5 * torch.ones(M),
+                            refine="never")
+    for Bsz in (1, B):  # the control loop and a batch
+        args = (t(uR[:Bsz]), t(uG[:Bsz]), t(I[:Bsz]))
+        res = layer(*args, return_plan=True, return_status=True)
+        assert (res.status.path == PATH_NAMES.index("closed_form")).all()
+        assert (general(*args, return_status=True).status.path == PATH_NAMES.index("proxqp")).all()
+        torch.testing.assert_close(res.plan, general(*args, return_plan=True).plan,
+                                   atol=1e-7, rtol=0)
+        for b in range(Bsz):
+            ref = _reference(uR[b], uG[b], I[b], np.diag(qh), np.diag(qg), -np.ones(M),
+                             0.5 * np.ones(M))
+            np.testing.assert_allclose(res.plan[b].numpy(), ref, atol=1e-9)
+    inputs = [x.clone().requires_grad_() for x in (t(uR[:3]), t(uG[:3]), t(I[:3] * 0.9 + 0.05))]
+    assert torch.autograd.gradcheck(lambda *a: layer(*a, return_plan=True).plan, inputs,
+                                    eps=1e-6, atol=1e-6, rtol=1e-4)
+
+
+def test_all_paths_agree_with_quadprog():
+    """Batch without gradients (shortcut), with gradients (shortcut + backward), B = 1 on
+    the persistent ProxQP problem, and refine="never" (ProxQP for all)."""
+    rng = np.random.default_rng(8)
+    pb = _random_batch(rng, 24, feasible=True)
+    Qh, QG = _spd(rng, M), _spd(rng, M, 0.0)
+    t = torch.from_numpy
+    refs = [_reference(pb["uR"][b], pb["uG"][b], pb["I"][b], Qh, QG, pb["umin"], pb["umax"],
+                       pb["x0"][b], pb["ymin"][b], pb["ymax"][b]) for b in range(24)]
+    layer = _layer_for(pb, t(Qh), t(QG))
+    args = [t(pb[k]) for k in ("uR", "uG", "I", "x0")]
+    plans = {"batch": layer(*args, return_plan=True).plan}
+    leaves = [a.clone().requires_grad_() for a in args]
+    plans["grad"] = layer(*leaves, return_plan=True).plan.detach()
+    plans["never"] = CooperativeQP.from_model(
+        MODEL, H, t(Qh), t(QG), t(pb["umin"]), t(pb["umax"]), y_min=t(pb["ymin"]),
+        y_max=t(pb["ymax"]), refine="never")(*args, return_plan=True).plan
+    single = [layer(*(a[b:b + 1] for a in args), return_plan=True, return_status=True,
+                    y_min=t(pb["ymin"][b]), y_max=t(pb["ymax"][b])) for b in range(24)]
+    assert all(int(r.status.path) == PATH_NAMES.index("proxqp") for r in single)
+    plans["single"] = torch.cat([r.plan for r in single])
+    for name, plan in plans.items():
+        assert torch.isfinite(plan).all(), name
+        for b in range(24):
+            np.testing.assert_allclose(plan[b].numpy(), refs[b], atol=1e-6, err_msg=name)
+
+
+def test_single_step_cache_follows_parameter_changes():
+    layer = CooperativeQP.from_model(MODEL, H, 1.0, 4.0, -torch.ones(M), torch.ones(M),
+                                     y_min=-0.3, y_max=0.3)
+    u, x0 = torch.full((1, M), 0.9, dtype=torch.float64), torch.zeros(1, 4, dtype=torch.float64)
+    first = layer(u, u, torch.ones(1), x0)
+    torch.testing.assert_close(first, u, atol=1e-7, rtol=0)
+    layer.u_max.fill_(0.5)  # in place: the cached condensed problem must notice
+    assert float(layer(u, u, torch.ones(1), x0).max()) <= 0.5 + 1e-12
+    # infeasible output bounds at B = 1: the soft problem, still within the input box
+    res = layer(u, u, torch.ones(1), torch.tensor([[0.0, 0.0, 5.0, 5.0]], dtype=torch.float64),
+                return_status=True, return_plan=True)
+    assert bool(res.status.soft) and torch.isfinite(res.plan).all()
+    assert float(res.plan.max()) <= 0.5 + 1e-12 and float(res.plan.min()) >= -1 - 1e-12
 
 
 @pytest.mark.parametrize("kwargs, match, exc", [

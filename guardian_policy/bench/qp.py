@@ -38,6 +38,7 @@ import torch  # noqa: E402
 
 from guardian_policy.bench.timing import format_table, time_calls  # noqa: E402
 from guardian_policy.coop import CooperativeQP, double_integrator  # noqa: E402
+from guardian_policy.coop.qp_core import PATH_NAMES  # noqa: E402
 
 H, M, N = 10, 2, 4
 Y_BOUND = 0.3
@@ -76,16 +77,55 @@ def _dense_qp(layer: CooperativeQP, pb: dict[str, torch.Tensor]) -> tuple[torch.
     return P, q, G, lo, hi
 
 
-def bench_single(layer: CooperativeQP, repeats: int) -> dict:
-    pb = _problem(1, seed=1)
-    P, q, G, lo, hi = (t[0].detach().numpy().copy() for t in _dense_qp(layer, pb))
-    n, n_in = P.shape[0], G.shape[0]
-
-    def ours():
+def _closed_loop(layer: CooperativeQP, steps: int, seed: int) -> list[dict[str, torch.Tensor]]:
+    """A control-loop sequence of B = 1 problems: ``x0`` follows the model under the
+    layer's own action, the pilot's plan drifts smoothly, ``I`` toggles every 25 steps."""
+    g = torch.Generator().manual_seed(seed)
+    f64 = torch.float64
+    A, Bm = layer.A[0], layer.B[0]
+    x = torch.tensor([[0.1, -0.1, 0.2, 0.0]], dtype=f64)
+    out = []
+    for t in range(steps):
+        k = torch.arange(H, dtype=f64) * 0.05 + 0.05 * t
+        u_R = torch.stack([1.4 * torch.sin(k), 1.4 * torch.cos(1.3 * k)], -1)[None]
+        u_R = u_R + 0.05 * torch.randn(1, H, M, generator=g, dtype=f64)
+        pb = dict(u_R=u_R, u_G=-3.0 * x[:, :2], x0=x.clone(),
+                  I=torch.full((1,), float((t // 25) % 2), dtype=f64))
+        out.append(pb)
         with torch.no_grad():
-            return layer(pb["u_R"], pb["u_G"], pb["I"], pb["x0"], return_plan=True).plan
+            u = layer(pb["u_R"], pb["u_G"], pb["I"], pb["x0"])
+        x = x @ A.T + u @ Bm.T
+    return out
 
-    def bare():
+
+def bench_single(layer: CooperativeQP, repeats: int) -> dict:
+    """B = 1 latency over two sequences of distinct problems (so that no solver sees the
+    same problem twice in a row): 32 independent random problems, and a closed loop."""
+    seqs = {"random": [{k: v[i:i + 1] for k, v in _problem(32, seed=1).items()}
+                       for i in range(32)],
+            "closed_loop": _closed_loop(layer, 100, seed=3)}
+    return {name: _bench_sequence(layer, seq, repeats) for name, seq in seqs.items()}
+
+
+def _bench_sequence(layer: CooperativeQP, seq: list[dict[str, torch.Tensor]],
+                    repeats: int) -> dict:
+    """Latency of ours, bare ProxQP and OSQP, each stepping through ``seq`` in order."""
+    mats = [tuple(t[0].detach().numpy().copy() for t in _dense_qp(layer, pb)) for pb in seq]
+    n, n_in = mats[0][0].shape[0], mats[0][2].shape[0]
+    it = {"ours": 0, "bare": 0, "osqp": 0}
+
+    def step(key: str) -> int:
+        i = it[key] = (it[key] + 1) % len(seq)
+        return i
+
+    def ours(i: int | None = None) -> np.ndarray:
+        pb = seq[step("ours") if i is None else i]
+        with torch.no_grad():
+            return layer(pb["u_R"], pb["u_G"], pb["I"], pb["x0"],
+                         return_plan=True).plan.reshape(-1).numpy()
+
+    def bare(i: int | None = None) -> np.ndarray:
+        P, q, G, lo, hi = mats[step("bare") if i is None else i]
         qp = proxsuite.proxqp.dense.QP(n, 0, n_in)
         qp.settings.eps_abs, qp.settings.eps_rel = layer.hard_settings.eps_abs, 0.0
         qp.settings.eps_primal_inf = qp.settings.eps_dual_inf = 1e-8
@@ -93,20 +133,21 @@ def bench_single(layer: CooperativeQP, repeats: int) -> dict:
         qp.solve()
         return qp.results.x
 
-    Gi = np.vstack([G, -G])
-    hi_ = np.concatenate([hi, -lo])
-
-    def osqp():
-        return qpsolvers.solve_qp(P, q, Gi, hi_, solver="osqp", eps_abs=1e-9, eps_rel=1e-9,
+    def osqp(i: int | None = None) -> np.ndarray:
+        P, q, G, lo, hi = mats[step("osqp") if i is None else i]
+        return qpsolvers.solve_qp(P, q, np.vstack([G, -G]), np.concatenate([hi, -lo]),
+                                  solver="osqp", eps_abs=1e-9, eps_rel=1e-9,
                                   max_iter=100000, polish=True)
 
     t = time_calls({"ours": ours, "proxqp_bare": bare, "osqp": osqp}, repeats=repeats)
-    x_ours = ours().reshape(-1).numpy()
+    x_ours = np.stack([ours(i) for i in range(len(seq))])
+    ref = {k: np.stack([f(i) for i in range(len(seq))]) for k, f in (("bare", bare),
+                                                                      ("osqp", osqp))}
     return dict(
         latency_us={k: v * 1e6 for k, v in t.items()},
         ours_over_bare=t["ours"] / t["proxqp_bare"],
-        max_abs_diff_vs_bare=float(np.abs(x_ours - bare()).max()),
-        max_abs_diff_vs_osqp=float(np.abs(x_ours - osqp()).max()),
+        max_abs_diff_vs_bare=float(np.abs(x_ours - ref["bare"]).max()),
+        max_abs_diff_vs_osqp=float(np.abs(x_ours - ref["osqp"]).max()),
     )
 
 
@@ -139,35 +180,55 @@ def bench_batch(layer: CooperativeQP, batch: int, repeats: int) -> dict:
                          repeats=repeats, min_time=0.2, warmup=1)
     both = time_calls({"ours": lambda: ours(True), "QPFunction": lambda: theirs(True)},
                       repeats=repeats, min_time=0.2, warmup=1)
-    # gradients agree too (with respect to the same leaves)
+    # gradients with respect to the same leaves; the reference is a central difference of
+    # quadprog's answers along a random direction per leaf (the loss is separable per problem)
     lv1, lv2 = leaves(), leaves()
-    layer(lv1["u_R"], lv1["u_G"], lv1["I"], lv1["x0"], return_plan=True).plan.sum().backward()
+    res = layer(lv1["u_R"], lv1["u_G"], lv1["I"], lv1["x0"], return_plan=True,
+                return_status=True)
+    res.plan.sum().backward()
     P, q, G, lo, hi = _dense_qp(layer, lv2)
     QPFunction()(P, q, empty, empty, G, lo, hi)[0].sum().backward()
     grad_diff = max(float((lv1[k].grad - lv2[k].grad).abs().max()) for k in pb)
+    n_ref = min(32, batch)
+    g = torch.Generator().manual_seed(4)
+    dirs = {k: torch.randn(v.shape, generator=g, dtype=v.dtype) for k, v in pb.items()}
+    dirs["I"] = torch.zeros_like(pb["I"])  # I is 0/1 here: a one-sided kink-free direction
+    h = 1e-6
+    plus = _quadprog({k: v + h * dirs[k] for k, v in pb.items()}, layer, n_ref)
+    minus = _quadprog({k: v - h * dirs[k] for k, v in pb.items()}, layer, n_ref)
+    fd = (plus.sum(1) - minus.sum(1)) / (2 * h)
+
+    def directional(lv: dict) -> np.ndarray:
+        return sum((lv[k].grad * dirs[k]).reshape(batch, -1).sum(1) for k in pb)[:n_ref].numpy()
+
     with torch.no_grad():
         x_ours, x_theirs = ours(False), theirs(False)
-        diff = float((x_ours - x_theirs).abs().max())
-        P, q, G, lo, hi = (t.numpy() for t in _dense_qp(layer, pb))
-        k = P.shape[1]
-        ref = np.stack([qpsolvers.solve_qp(P[b], q[b], np.vstack([G[b, k:], -G[b, k:]]),
-                                           np.concatenate([hi[b, k:], -lo[b, k:]]),
-                                           lb=lo[b, :k], ub=hi[b, :k], solver="quadprog")
-                        for b in range(min(32, batch))])
-        n_ref = ref.shape[0]
-        diff_ref = float(np.abs(x_ours[:n_ref].numpy() - ref).max())
-        diff_ref_theirs = float(np.abs(x_theirs[:n_ref].numpy() - ref).max())
+        ref = _quadprog(pb, layer, batch)
+    paths = np.bincount(res.status.path.numpy(), minlength=len(PATH_NAMES))
     return dict(
         batch=batch,
         forward_ms={k: v * 1e3 for k, v in fwd.items()},
         forward_backward_ms={k: v * 1e3 for k, v in both.items()},
         speedup_forward=fwd["QPFunction"] / fwd["ours"],
         speedup_forward_backward=both["QPFunction"] / both["ours"],
-        max_abs_diff=diff,
-        max_abs_diff_ours_vs_quadprog=diff_ref,
-        max_abs_diff_QPFunction_vs_quadprog=diff_ref_theirs,
+        max_abs_diff=float((x_ours - x_theirs).abs().max()),
+        max_abs_diff_ours_vs_quadprog=float(np.abs(x_ours.numpy() - ref).max()),
+        max_abs_diff_QPFunction_vs_quadprog=float(np.abs(x_theirs.numpy() - ref).max()),
         max_abs_grad_diff=grad_diff,
+        max_abs_dirgrad_err_ours=float(np.abs(directional(lv1) - fd).max()),
+        max_abs_dirgrad_err_QPFunction=float(np.abs(directional(lv2) - fd).max()),
+        paths={name: int(c) for name, c in zip(PATH_NAMES, paths, strict=True)},
     )
+
+
+def _quadprog(pb: dict[str, torch.Tensor], layer: CooperativeQP, count: int) -> np.ndarray:
+    """Reference answers ``(count, H m)``: quadprog (exact active-set) via qpsolvers."""
+    P, q, G, lo, hi = (t.detach().numpy() for t in _dense_qp(layer, pb))
+    k = P.shape[1]
+    return np.stack([qpsolvers.solve_qp(P[b], q[b], np.vstack([G[b, k:], -G[b, k:]]),
+                                        np.concatenate([hi[b, k:], -lo[b, k:]]),
+                                        lb=lo[b, :k], ub=hi[b, :k], solver="quadprog")
+                     for b in range(count)])
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -185,13 +246,15 @@ def main(argv: list[str] | None = None) -> dict:
     single = bench_single(layer, args.repeats)
     batched = bench_batch(layer, args.batch, args.repeats)
     result = dict(threads=args.threads, horizon=H, m=M, n=N, single=single, batched=batched)
-    rows = [
-        dict(case="B=1 latency (us)", ours=f"{single['latency_us']['ours']:.0f}",
-             baseline=f"bare ProxQP {single['latency_us']['proxqp_bare']:.0f} | "
-                      f"OSQP {single['latency_us']['osqp']:.0f}",
-             ratio=f"ours/bare {single['ours_over_bare']:.2f} (target <= 2)",
-             max_abs_diff=f"{single['max_abs_diff_vs_bare']:.1e} | "
-                          f"{single['max_abs_diff_vs_osqp']:.1e}"),
+    rows = []
+    for name, sg in single.items():
+        lat = sg["latency_us"]
+        rows.append(dict(case=f"B=1 {name} (us)", ours=f"{lat['ours']:.0f}",
+                         baseline=f"bare ProxQP {lat['proxqp_bare']:.0f} | OSQP {lat['osqp']:.0f}",
+                         ratio=f"ours/bare {sg['ours_over_bare']:.2f} (target <= 2)",
+                         max_abs_diff=f"vs bare {sg['max_abs_diff_vs_bare']:.1e} | "
+                                      f"vs OSQP {sg['max_abs_diff_vs_osqp']:.1e}"))
+    rows += [
         dict(case=f"B={args.batch} forward (ms)", ours=f"{batched['forward_ms']['ours']:.1f}",
              baseline=f"QPFunction {batched['forward_ms']['QPFunction']:.1f}",
              ratio=f"speedup {batched['speedup_forward']:.2f}",
@@ -202,11 +265,15 @@ def main(argv: list[str] | None = None) -> dict:
              ours=f"{batched['forward_backward_ms']['ours']:.1f}",
              baseline=f"QPFunction {batched['forward_backward_ms']['QPFunction']:.1f}",
              ratio=f"speedup {batched['speedup_forward_backward']:.2f} (target >= 5)",
-             max_abs_diff=f"grad {batched['max_abs_grad_diff']:.1e}"),
+             max_abs_diff=f"grad {batched['max_abs_grad_diff']:.1e} (vs central diff. of "
+                          f"quadprog: ours {batched['max_abs_dirgrad_err_ours']:.1e}, "
+                          f"QPFunction {batched['max_abs_dirgrad_err_QPFunction']:.1e})"),
     ]
     print(f"cooperative QP, H={H} m={M} n={N}, threads={args.threads}, "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(format_table(rows, ["case", "ours", "baseline", "ratio", "max_abs_diff"]))
+    print("B={} paths (QPStatus.path): {}".format(args.batch, ", ".join(
+        f"{k} {v}" for k, v in batched["paths"].items())))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=2)

@@ -5,7 +5,9 @@
 models and the condensing helpers feed the QP.
 """
 
+from guardian_policy.coop.attention_sources import GazeAttention, SaliencyAttention
 from guardian_policy.coop.condensing import prediction_matrices, simulate
+from guardian_policy.coop.gym_wrapper import SharedAutonomyWrapper, default_qp
 from guardian_policy.coop.linear_models import (
     LinearModel,
     double_integrator,
@@ -14,6 +16,7 @@ from guardian_policy.coop.linear_models import (
     quadrotor_velocity_model,
 )
 from guardian_policy.coop.qp_layer import CooperativeQP, QPResult, QPStatus
+from guardian_policy.coop.shared_autonomy import SharedAutonomyPolicy
 from guardian_policy.coop.switch import (
     InterventionSwitch,
     SwitchConfig,
@@ -24,6 +27,11 @@ from guardian_policy.coop.switch import (
 
 __all__ = [
     "CooperativeQP",
+    "GazeAttention",
+    "SaliencyAttention",
+    "SharedAutonomyPolicy",
+    "SharedAutonomyWrapper",
+    "default_qp",
     "InterventionSwitch",
     "LinearModel",
     "QPResult",

@@ -8,35 +8,49 @@ the optimum has ``s = 0`` and equals the hard-constrained one.
 
 from __future__ import annotations
 
-import torch
+import numpy as np
 
 
-def soft_problem(P: torch.Tensor, q: torch.Tensor, lb: torch.Tensor, ub: torch.Tensor,
-                 G: torch.Tensor, l: torch.Tensor, u: torch.Tensor, w1: float, w2: float
-                 ) -> tuple[torch.Tensor, ...]:
-    """Softened problem in ``batch_qp`` form ``(P, q, lb, ub, G, l, u)``.
+def soft_problem(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                 G: np.ndarray, l: np.ndarray, u: np.ndarray, w1: float, w2: float
+                 ) -> tuple[np.ndarray, ...]:
+    """Softened problem in ``batch_qp`` form ``(P, q, lb, ub, G, l, u)`` (float64 numpy).
 
     Args:
         P: ``(k, nU, nU)``; q, lb, ub: ``(k, nU)``; G: ``(1 or k, r, nU)``; l, u: ``(k, r)``.
         w1, w2: L1 and quadratic slack weights.
 
     Returns:
-        The same seven tensors for ``nU + r`` variables and ``2 r`` rows.
+        The same seven arrays for ``nU + r`` variables and ``2 r`` rows.
     """
     k, nU = q.shape
     r = G.shape[-2]
-    dt = q.dtype
-    P_s = torch.cat([
-        torch.cat([P, torch.zeros(k, nU, r, dtype=dt)], -1),
-        torch.cat([torch.zeros(k, r, nU, dtype=dt), (w2 * torch.eye(r, dtype=dt)).expand(k, r, r)],
-                  -1),
-    ], -2)
-    q_s = torch.cat([q, torch.full((k, r), w1, dtype=dt)], -1)
-    inf = torch.full((k, r), float("inf"), dtype=dt)
-    lb_s = torch.cat([lb, torch.zeros(k, r, dtype=dt)], -1)
-    ub_s = torch.cat([ub, inf], -1)
-    eye = torch.eye(r, dtype=dt).expand(G.shape[0], r, r)
-    G_s = torch.cat([torch.cat([G, -eye], -1), torch.cat([G, eye], -1)], -2)
-    l_s = torch.cat([-inf, l], -1)
-    u_s = torch.cat([u, inf], -1)
+    P_s = np.zeros((k, nU + r, nU + r))
+    P_s[:, :nU, :nU] = P
+    P_s[:, np.arange(nU, nU + r), np.arange(nU, nU + r)] = w2
+    q_s = np.concatenate([q, np.full((k, r), w1)], -1)
+    inf = np.full((k, r), np.inf)
+    lb_s = np.concatenate([lb, np.zeros((k, r))], -1)
+    ub_s = np.concatenate([ub, inf], -1)
+    eye = np.broadcast_to(np.eye(r), (G.shape[0], r, r))
+    G_s = np.concatenate([np.concatenate([G, -eye], -1), np.concatenate([G, eye], -1)], -2)
+    l_s = np.concatenate([-inf, l], -1)
+    u_s = np.concatenate([u, inf], -1)
     return P_s, q_s, lb_s, ub_s, G_s, l_s, u_s
+
+
+def hard_gradients(grads: dict[str, np.ndarray | None], nU: int, r: int
+                   ) -> dict[str, np.ndarray | None]:
+    """Map gradients with respect to the soft problem's arrays back to the hard problem's.
+
+    The soft arrays embed the hard ones (``P`` top-left block, ``q``/``lb``/``ub`` first
+    ``nU`` entries, ``G`` in both row blocks, ``u`` in the first and ``l`` in the second row
+    block); the other entries are constants, so their gradients are dropped.
+    """
+    G = grads["G"]
+    return {
+        "P": grads["P"][:, :nU, :nU], "q": grads["q"][:, :nU],
+        "lb": grads["lb"][:, :nU], "ub": grads["ub"][:, :nU],
+        "G": None if G is None else G[:, :r, :nU] + G[:, r:, :nU],
+        "l": grads["l"][:, r:], "u": grads["u"][:, :r],
+    }

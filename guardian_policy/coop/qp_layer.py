@@ -6,17 +6,26 @@ Paper, "Cooperative network" (with the state eliminated, see ``condensing``)::
     s.t.   u_min <= u_i <= u_max                     (hard)
            y_min <= y_{i+1} <= y_max,  Y = Phi x_0 + Gamma U   (the safety set S)
 
-Solution strategy, per batch element:
+What is solved how (per batch element; ``QPStatus.path`` says which, codes in ``qp_core``):
 
-1. the hard-constrained QP goes to ProxQP (``BatchQP`` + ``solve_in_parallel``);
-2. where ProxQP does not report it solved (infeasible output bounds, iteration cap), the
-   output bounds are softened, ``y_min - s <= y <= y_max + s``, ``s >= 0``, with the exact
-   penalty ``w_1 sum(s) + w_2/2 ||s||^2`` and solved again; so a feasible problem gets the
-   hard-constrained optimum and an infeasible one the least-violating answer;
-3. the active set of ProxQP's answer is polished by a KKT solve in torch, which is also
-   what autograd differentiates (``batch_qp.refine``);
-4. last-resort safety: non-finite answers fall back to the closed form clamped on the
-   input box, and every answer is clamped on the box (both flagged in ``QPStatus``).
+- no model and diagonal weights: the exact closed form (the QP separates per input), for
+  any batch size;
+- B = 1 without gradients (the control loop): ProxQP on the hard problem, one persistent
+  ``proxqp.dense.QP`` updated in place and warm-started (``fast_qp``);
+- batches, and anything that needs gradients: a batched, ADMM-seeded active-set step in
+  numpy whose answer is kept only where it passes a KKT certificate (then it is the exact
+  optimum); ProxQP (``BatchQP`` + ``solve_in_parallel``) solves every element that does not
+  certify (``refine="never"``: ProxQP for all elements, no closed form or shortcut, no
+  gradients);
+- where ProxQP does not report the hard problem solved (infeasible output bounds, iteration
+  cap), the output bounds are softened, ``y_min - s <= y <= y_max + s``, ``s >= 0``, with
+  the exact penalty ``w_1 sum(s) + w_2/2 ||s||^2`` and ProxQP solves that; so a feasible
+  problem gets the hard-constrained optimum and an infeasible one the least-violating one;
+- with gradients (or ``refine="always"``) ProxQP's answers are polished on their active set
+  and kept polished where that certifies; the gradient is the implicit (OptNet) gradient
+  of the QP on each element's active set (``active_set.kkt_adjoint``, batched numpy);
+- last-resort safety: non-finite answers fall back to the box-free optimum clamped on the
+  box, and every answer is clamped on the box (both flagged in ``QPStatus``).
 """
 
 from __future__ import annotations
@@ -28,17 +37,21 @@ import torch
 from torch import nn
 
 from guardian_policy.coop import qp_args
-from guardian_policy.coop._soft import soft_problem
-from guardian_policy.coop.batch_qp import (
-    PROXQP_INF,
-    BatchSolution,
-    ProxQPSettings,
-    refine,
-    solve_batch,
-)
+from guardian_policy.coop.batch_qp import ProxQPSettings
 from guardian_policy.coop.condensing import prediction_matrices
+from guardian_policy.coop.fast_qp import NumpyProblem, PersistentProxQP
 from guardian_policy.coop.linear_models import LinearModel
+from guardian_policy.coop.qp_core import (
+    PATH_FALLBACK,
+    PATH_NAMES,
+    PATH_PROXQP_SOFT,
+    CoreResult,
+    QPSolutionFn,
+    solve_core,
+)
 from guardian_policy.utils.checks import check_range, check_tensor
+
+__all__ = ["PATH_NAMES", "CooperativeQP", "QPResult", "QPStatus"]
 
 
 class QPStatus(NamedTuple):
@@ -52,7 +65,10 @@ class QPStatus(NamedTuple):
         refined: the KKT refinement was certified (machine-precision answer).
         clamped: the final safety clamp on ``[u_min, u_max]`` moved the plan by > 1e-9.
         fallback: the solver's answer was unusable; the clamped closed form was returned.
-        iterations: ProxQP iterations, both phases.
+        iterations: ProxQP iterations, both phases (0 where ProxQP was not called).
+        path: which path produced the answer, an index into ``PATH_NAMES``
+            (``closed_form``, ``active_set``, ``proxqp``, ``proxqp_soft``, ``fallback``;
+            see the module docstring).
     """
 
     solved: torch.Tensor
@@ -63,6 +79,7 @@ class QPStatus(NamedTuple):
     clamped: torch.Tensor
     fallback: torch.Tensor
     iterations: torch.Tensor
+    path: torch.Tensor
 
 
 class QPResult(NamedTuple):
@@ -71,10 +88,6 @@ class QPResult(NamedTuple):
     action: torch.Tensor
     plan: torch.Tensor | None
     status: QPStatus | None
-
-
-def _np(t: torch.Tensor) -> np.ndarray:
-    return np.ascontiguousarray(t.detach().numpy().clip(-PROXQP_INF, PROXQP_INF))
 
 
 class CooperativeQP(nn.Module):
@@ -103,9 +116,11 @@ class CooperativeQP(nn.Module):
         num_threads: threads of ``solve_in_parallel`` (default ``torch.get_num_threads()``).
         trainable_weights: register ``Q_h`` and ``Q_G`` as parameters (kept as given; the
             caller keeps them definite).
-        refine: active-set KKT refinement: ``"always"``, ``"never"`` (no gradients then) or
-            ``"auto"`` (only when autograd needs it; otherwise ProxQP's answer, accurate to
-            about ``eps_abs``, is returned, which saves most of the torch overhead).
+        refine: ``"auto"`` (certified active-set shortcut for batches and with gradients,
+            ProxQP polished on its active set when autograd needs it; at B = 1 without
+            gradients ProxQP's answer, accurate to about ``eps_abs``), ``"always"``
+            (shortcut and polishing at every batch size) or ``"never"`` (ProxQP for every
+            element, no closed form, no shortcut, unpolished, no gradients).
 
     Shapes in ``forward``: ``u_pilot``/``u_guardian`` ``(B, m)`` (held over the horizon) or
     plans ``(B, H, m)``; ``intervention`` ``(B,)`` in [0, 1]; ``x0`` ``(B, n)``.
@@ -182,6 +197,9 @@ class CooperativeQP(nn.Module):
         self.hard_settings = ProxQPSettings(eps_abs, max_iter, False, num_threads, 1e-8)
         # The softened problem is always feasible: an infeasibility verdict is only noise.
         self.soft_settings = ProxQPSettings(eps_abs, max_iter_soft, True, num_threads, 1e-14)
+        # gradient-free fast path: cached numpy condensing and a persistent B = 1 ProxQP
+        self._np_problem = NumpyProblem(horizon)
+        self._single = PersistentProxQP()
 
     @classmethod
     def from_model(cls, model: LinearModel, horizon: int, Q_h: object, Q_G: object,
@@ -198,10 +216,11 @@ class CooperativeQP(nn.Module):
                              f"u_max={u_max.tolist()}.")
 
     def _plan_input(self, name: str, value: object, Bsz: int | None) -> torch.Tensor:
-        check_tensor(name, value, ndim=(2, 3), shape=(self.m,))
+        if not qp_args.plain(value, (2, 3), self.m):  # the full check only to word the error
+            check_tensor(name, value, ndim=(2, 3), shape=(self.m,), finite=False)
         if Bsz is not None and value.shape[0] != Bsz:
             raise ValueError(f"{name} must have batch size {Bsz}. Got shape {tuple(value.shape)}.")
-        v = value.to(device="cpu", dtype=torch.float64)
+        v = qp_args.finite(name, value.to(device="cpu", dtype=torch.float64))
         if v.ndim == 2:
             return v.unsqueeze(1).expand(-1, self.horizon, -1)
         if v.shape[1] != self.horizon:
@@ -230,43 +249,76 @@ class CooperativeQP(nn.Module):
             ``(B, m)`` on ``u_pilot``'s device and dtype, or a ``QPResult`` if a ``return_*``
             flag is set.
         """
-        check_tensor("u_pilot", u_pilot, ndim=(2, 3), shape=(self.m,))
         Bsz = u_pilot.shape[0]
         u_R = self._plan_input("u_pilot", u_pilot, None)
         u_G = self._plan_input("u_guardian", u_guardian, Bsz)
-        check_tensor("intervention", intervention, ndim=1)
+        if not qp_args.plain(intervention, (1,), None):
+            check_tensor("intervention", intervention, ndim=1, finite=False)
         if intervention.shape[0] != Bsz:
             raise ValueError(f"intervention must have shape ({Bsz},). "
                              f"Got shape {tuple(intervention.shape)}.")
-        I = intervention.to(device="cpu", dtype=torch.float64)
-        if bool((I.detach() < 0).any() or (I.detach() > 1).any()):
+        I = qp_args.finite("intervention", intervention.to(device="cpu", dtype=torch.float64))
+        I_np = I.detach().numpy()
+        if I_np.min() < 0 or I_np.max() > 1:
             raise ValueError(f"intervention must be in [0, 1]. Got values in "
-                             f"[{float(I.detach().min()):.3g}, {float(I.detach().max()):.3g}].")
+                             f"[{I_np.min():.3g}, {I_np.max():.3g}].")
         p = self._params(overrides, Bsz)
         if self.has_model:
             if x0 is None:
                 raise ValueError(f"x0 must be given (shape ({Bsz}, {self.n})) for a layer with "
                                  "a model. Got None.")
-            check_tensor("x0", x0, ndim=2, shape=(self.n,))
+            if not qp_args.plain(x0, (2,), self.n):
+                check_tensor("x0", x0, ndim=2, shape=(self.n,), finite=False)
             if x0.shape[0] != Bsz:
                 raise ValueError(f"x0 must have shape ({Bsz}, {self.n}). Got {tuple(x0.shape)}.")
-            x0_w = x0.to(device="cpu", dtype=torch.float64)
+            x0_w = qp_args.finite("x0", x0.to(device="cpu", dtype=torch.float64))
         elif x0 is not None:
             raise ValueError("x0 must be None without a model (A, B, C). Got a tensor.")
         leaves = [u_R, u_G, I, *p.values()] + ([x0_w] if self.has_model else [])
-        needs_grad = torch.is_grad_enabled() and any(t.requires_grad for t in leaves)
-        do_refine = self.refine == "always" or (self.refine == "auto" and needs_grad)
-        plan, status = self._solve(u_R, u_G, I, x0_w if self.has_model else None, p, do_refine)
-        plan = plan.to(device=u_pilot.device, dtype=u_pilot.dtype)
+        needs_grad = (self.refine != "never" and torch.is_grad_enabled()
+                      and any(t.requires_grad for t in leaves))
+        x0_w = x0_w if self.has_model else None
+        if needs_grad:
+            U, res, prob = self._solve_grad(u_R, u_G, I, x0_w, p)
+        else:
+            prob = self._np_problem.build(p, u_R.detach().numpy(), u_G.detach().numpy(), I_np,
+                                          None if x0_w is None else x0_w.detach().numpy())
+            res = solve_core(*prob, **self._core_kwargs(Bsz, polish=self.refine == "always"))
+            U = torch.from_numpy(res.x)
+        plan = U.view(Bsz, self.horizon, self.m).to(device=u_pilot.device, dtype=u_pilot.dtype)
         action = plan[:, 0]
         if not (return_plan or return_status):
             return action
-        if return_status:
-            status = QPStatus(*(t.to(u_pilot.device) for t in status))
-        return QPResult(action, plan if return_plan else None,
-                        status if return_status else None)
+        status = self._status(res, prob, u_pilot.device) if return_status else None
+        return QPResult(action, plan if return_plan else None, status)
+
+    def _core_kwargs(self, Bsz: int, polish: bool) -> dict:
+        # B = 1 without gradients is the control loop: ProxQP on a persistent problem.
+        never = self.refine == "never"
+        shortcut = not never and (Bsz > 1 or polish)
+        return dict(hard=self.hard_settings, soft=self.soft_settings, w1=self.slack_weight,
+                    w2=self.slack_weight_sq, polish=polish, shortcut=shortcut,
+                    closed_form=not never, solver=self._single, block=self.m)
 
     def _params(self, overrides: dict, Bsz: int) -> dict[str, torch.Tensor]:
+        if not overrides:
+            # The layer's own parameters rarely change between control steps: reuse the
+            # converted dict while every source tensor is the same object, unmodified
+            # (in-place edits and optimizer steps bump ``_version``).
+            names = ("Q_h", "Q_G", "u_min", "u_max") + (("A", "B", "C", "y_min", "y_max")
+                                                        if self.has_model else ())
+            own = {**self._buffers, **self._parameters}  # nn.Module.__getattr__ is slow
+            key = (Bsz, *((id(t), t._version, t.requires_grad) for t in
+                          (own[k] for k in names)))
+            cached = self.__dict__.get("_params_cache")
+            if cached is not None and cached[0] == key:
+                return cached[1]
+            p = self._params_uncached(overrides, Bsz)
+            self.__dict__["_params_cache"] = (key, p)
+            return p
+        return self._params_uncached(overrides, Bsz)
+
+    def _params_uncached(self, overrides: dict, Bsz: int) -> dict[str, torch.Tensor]:
         allowed = {"Q_h", "Q_G", "u_min", "u_max", "A", "B", "C", "y_min", "y_max"}
         unknown = set(overrides) - allowed
         if unknown:
@@ -306,17 +358,19 @@ class CooperativeQP(nn.Module):
             qp_args.batch_of(name, t, Bsz)
         return p
 
-    def _solve(self, u_R: torch.Tensor, u_G: torch.Tensor, I: torch.Tensor,
-               x0: torch.Tensor | None, p: dict, do_refine: bool
-               ) -> tuple[torch.Tensor, QPStatus]:
+    def _solve_grad(self, u_R: torch.Tensor, u_G: torch.Tensor, I: torch.Tensor,
+                    x0: torch.Tensor | None, p: dict
+                    ) -> tuple[torch.Tensor, CoreResult, tuple[np.ndarray | None, ...]]:
+        """The QP as differentiable torch tensors, solved by ``QPSolutionFn``.
+
+        Returns ``U`` ``(B, H m)``, the core's result and the problem as numpy arrays.
+        """
         Bsz, H, m = u_R.shape
         nU = H * m
         Q_h, Q_G = p["Q_h"], p["Q_G"]
         W = Q_h + I.view(-1, 1, 1) * Q_G  # (B, m, m): Hessian block of every step
-        eye_H = torch.eye(H, dtype=W.dtype)
-        P = torch.einsum("hk,bij->bhikj", eye_H, W).reshape(Bsz, nU, nU)
-        q = -(torch.einsum("bij,bhj->bhi", Q_h.expand(Bsz, m, m), u_R)
-              + I.view(-1, 1, 1) * torch.einsum("bij,bhj->bhi", Q_G.expand(Bsz, m, m), u_G))
+        P = torch.einsum("hk,bij->bhikj", torch.eye(H, dtype=W.dtype), W).reshape(Bsz, nU, nU)
+        q = -(u_R @ Q_h.transpose(-1, -2) + I.view(-1, 1, 1) * (u_G @ Q_G.transpose(-1, -2)))
         q = q.reshape(Bsz, nU)
         lb = p["u_min"].repeat(1, H).expand(Bsz, nU)
         ub = p["u_max"].repeat(1, H).expand(Bsz, nU)
@@ -326,72 +380,22 @@ class CooperativeQP(nn.Module):
             f = (p["Phi"] @ x0.unsqueeze(-1)).squeeze(-1)  # (B, H p): free response
             l = p["y_min"].repeat(1, H) - f
             u = p["y_max"].repeat(1, H) - f
-        sol = solve_batch(_np(P), _np(q), _np(lb), _np(ub), None if G is None else _np(G),
-                          None if l is None else _np(l), None if u is None else _np(u),
-                          self.hard_settings)
-        soft = torch.zeros(Bsz, dtype=torch.bool)
-        iters = torch.as_tensor(sol.iterations)
-        if self.has_model and not sol.solved.all():
-            soft = torch.as_tensor(~sol.solved)
-        idx_h = torch.nonzero(~soft).flatten()
-        parts, order = [], []
-        refined = torch.zeros(Bsz, dtype=torch.bool)
-        solved = torch.as_tensor(sol.solved).clone()
-        if idx_h.numel():
-            sub = _subset(sol, idx_h.numpy())
-            if do_refine:
-                x_h, ok_h = refine(P[idx_h], q[idx_h], lb[idx_h], ub[idx_h],
-                                   None if G is None else G[idx_h] if G.shape[0] > 1 else G,
-                                   None if l is None else l[idx_h],
-                                   None if u is None else u[idx_h], sub)
-            else:
-                x_h, ok_h = torch.from_numpy(sub.x), torch.zeros(len(sub.x), dtype=torch.bool)
-            parts.append(x_h)
-            order.append(idx_h)
-            refined[idx_h] = ok_h
-        idx_s = torch.nonzero(soft).flatten()
-        if idx_s.numel():
-            prob = soft_problem(P[idx_s], q[idx_s], lb[idx_s], ub[idx_s],
-                                G[idx_s] if G.shape[0] > 1 else G, l[idx_s], u[idx_s],
-                                self.slack_weight, self.slack_weight_sq)
-            sol_s = solve_batch(*(None if t is None else _np(t) for t in prob),
-                                self.soft_settings)
-            if do_refine:
-                x_s, ok_s = refine(*prob, sol_s)
-            else:
-                x_s, ok_s = torch.from_numpy(sol_s.x), torch.zeros(len(sol_s.x), dtype=torch.bool)
-            parts.append(x_s[:, :nU])
-            order.append(idx_s)
-            refined[idx_s] = ok_s
-            solved[idx_s] = torch.as_tensor(sol_s.solved)
-            iters[idx_s] += torch.as_tensor(sol_s.iterations)
-        perm = torch.cat(order)
-        U = torch.cat(parts)[torch.argsort(perm)]  # (B, nU) back in batch order
-        solved |= refined
-        with torch.no_grad():
-            fallback = ~torch.isfinite(U).all(-1)
-        if bool(fallback.any()):
-            # Closed form of the box-free problem, then the box: never NaN, never outside.
-            u_cf = torch.linalg.solve(W.expand(Bsz, m, m).unsqueeze(1),
-                                      -q.view(Bsz, H, m).unsqueeze(-1)).squeeze(-1)
-            U = torch.where(fallback.unsqueeze(-1), u_cf.reshape(Bsz, nU).nan_to_num(0.0), U)
-            solved &= ~fallback
-        U_box = torch.minimum(torch.maximum(U, lb), ub)
-        with torch.no_grad():
-            clamped = ((U_box - U).abs() > 1e-9).any(-1)
-        U = U + (U_box - U).detach()  # values inside the box, gradient of the QP solution
+        out: dict = {}
+        U = QPSolutionFn.apply(P, q, lb, ub, G, l, u, self._core_kwargs(Bsz, polish=True), out)
+        prob = tuple(None if t is None else t.detach().numpy() for t in (P, q, lb, ub, G, l, u))
+        return U, out["result"], prob
+
+    def _status(self, res: CoreResult, prob: tuple, device: torch.device) -> QPStatus:
+        Bsz = res.x.shape[0]
         if self.has_model:
-            with torch.no_grad():
-                gu = (G @ U.detach().unsqueeze(-1)).squeeze(-1)
-                viol = torch.maximum(gu - u, l - gu).clamp(min=0).amax(-1)
+            G, l, u = prob[4], prob[5], prob[6]
+            gu = (G @ res.x[..., None])[..., 0]
+            viol = np.maximum(gu - u, l - gu).clip(min=0).max(-1)
         else:
-            viol = torch.zeros(Bsz, dtype=torch.float64)
-        status = QPStatus(solved=solved, soft=soft, slack_used=viol > 1e-7,
-                          output_violation=viol, refined=refined, clamped=clamped,
-                          fallback=fallback, iterations=iters)
-        return U.view(Bsz, H, m), status
-
-
-def _subset(sol: BatchSolution, idx: np.ndarray) -> BatchSolution:
-    return BatchSolution(x=sol.x[idx], z_box=sol.z_box[idx], z_row=sol.z_row[idx],
-                         solved=sol.solved[idx], iterations=sol.iterations[idx])
+            viol = np.zeros(Bsz)
+        arrays = dict(solved=res.solved, soft=res.path == PATH_PROXQP_SOFT,
+                      slack_used=viol > 1e-7, output_violation=viol, refined=res.refined,
+                      clamped=res.clamped, fallback=res.path == PATH_FALLBACK,
+                      iterations=res.iterations, path=res.path.astype(np.int64))
+        return QPStatus(**{k: torch.from_numpy(np.ascontiguousarray(v)).to(device)
+                           for k, v in arrays.items()})

@@ -1,0 +1,258 @@
+"""The numpy core of ``CooperativeQP``: which solver answers which batch element, and the
+differentiable wrapper around it.
+
+``solve_core`` takes a batch of problems in ``batch_qp`` form (float64 numpy) and answers
+each element by the first of these paths that applies (``PATH_*`` codes, ``QPStatus.path``):
+
+0. ``PATH_CLOSED_FORM`` (exact, no solver): no output rows and a diagonal Hessian. Then
+   the objective is ``sum_j 1/2 P_jj x_j^2 + q_j x_j`` and the box constrains each ``x_j``
+   alone, so the QP splits into 1-D problems; a convex parabola on an interval is minimized
+   at its vertex ``-q_j / P_jj`` clamped to the interval. (The cooperative QP without a
+   model and with diagonal ``Q_h``, ``Q_G``; any ``I``.)
+1. ``PATH_ACTIVE_SET`` (batched shortcut, only when ``shortcut``): an ADMM-seeded
+   active-set iteration (``active_set``) proposes an active set, its KKT system is solved
+   and the point is kept only if it passes the KKT certificate (feasible, right multiplier
+   signs, stationary), which proves it is the optimum of the convex QP.
+2. ``PATH_PROXQP``: ProxQP (``BatchQP`` + ``solve_in_parallel``, or a persistent ``QP``
+   at B = 1) on the hard problem, for everything the shortcut did not certify.
+3. ``PATH_PROXQP_SOFT``: ProxQP on the softened problem (``_soft``) where the hard one
+   was not solved (infeasible output bounds, iteration cap).
+4. ``PATH_FALLBACK``: non-finite answers: the box-free optimum clamped on the box.
+
+With ``polish``, ProxQP's answers are polished on their active set (multiplier signs) and
+kept polished where that point certifies (``refined``). Every answer is finally clamped on
+the box. ``CoreResult.groups`` records each element's active set, which is what
+``QPSolutionFn`` differentiates (the implicit gradient of the QP for a fixed active set).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from guardian_policy.coop import batch_qp
+from guardian_policy.coop._soft import hard_gradients, soft_problem
+from guardian_policy.coop.active_set import (
+    KKTPoint,
+    active_signs,
+    admm_signs,
+    block_size,
+    certify,
+    kkt_adjoint,
+    kkt_solve,
+    solve_active_set,
+)
+from guardian_policy.coop.batch_qp import PROXQP_INF, BatchSolution, ProxQPSettings
+
+PATH_CLOSED_FORM, PATH_ACTIVE_SET, PATH_PROXQP, PATH_PROXQP_SOFT, PATH_FALLBACK = range(5)
+PATH_NAMES = ("closed_form", "active_set", "proxqp", "proxqp_soft", "fallback")
+
+Arrays = tuple[np.ndarray | None, ...]  # (P, q, lb, ub, G, l, u)
+HardSolver = Callable[..., BatchSolution]
+
+
+@dataclass
+class Group:
+    """Elements ``idx`` answered on one active set of one problem form (for backward)."""
+
+    idx: np.ndarray
+    soft: bool
+    P: np.ndarray
+    G: np.ndarray | None
+    s_box: np.ndarray
+    s_row: np.ndarray | None
+    point: KKTPoint
+    block: int = 0  # block size of P (active_set.block_size), 0: dense
+
+
+@dataclass
+class CoreResult:
+    """``x`` ``(B, n)`` (clamped on the box) and per-element status arrays ``(B,)``."""
+
+    x: np.ndarray
+    path: np.ndarray
+    solved: np.ndarray
+    refined: np.ndarray
+    clamped: np.ndarray
+    iterations: np.ndarray
+    groups: list[Group] = field(default_factory=list)
+
+
+def _is_diagonal(P: np.ndarray) -> bool:
+    off = P.copy()
+    off[:, np.arange(P.shape[-1]), np.arange(P.shape[-1])] = 0.0
+    return not off.any()
+
+
+def _take(prob: Arrays, idx: np.ndarray) -> Arrays:
+    """Sub-batch ``idx`` (a shared ``(1, r, n)`` G stays shared)."""
+    return tuple(None if a is None else a if (k == 4 and a.shape[0] == 1) else a[idx]
+                 for k, a in enumerate(prob))
+
+
+def _proxqp(prob: Arrays, settings: ProxQPSettings, polish: bool, solver: HardSolver,
+            block: int = 0) -> tuple[np.ndarray, BatchSolution, np.ndarray,
+                                     np.ndarray | None, np.ndarray | None, KKTPoint | None]:
+    """ProxQP on ``prob``; returns ``x``, the solution, ``refined`` and the active set
+    (its KKT point only with ``polish``)."""
+    # only the row bounds can be infinite (u_min/u_max are finite, the soft slack's ub is
+    # handled by ProxQP's own infinity); ProxQP wants them as +-PROXQP_INF
+    P, q, lb, ub, G, l, u = prob
+    if G is not None:
+        l, u = np.maximum(l, -PROXQP_INF), np.minimum(u, PROXQP_INF)
+    sol = solver(P, q, lb, np.minimum(ub, PROXQP_INF), G, l, u, settings)
+    if not polish:
+        return sol.x, sol, np.zeros(len(sol.x), bool), None, None, None
+    s_box = active_signs(sol.z_box)
+    s_row = active_signs(sol.z_row) if prob[4] is not None else None
+    pt = kkt_solve(*prob, s_box, s_row, block)
+    ok = certify(*prob, s_box, s_row, pt, tol=1e-7)
+    return np.where(ok[:, None], pt.x, sol.x), sol, ok, s_box, s_row, pt
+
+
+def solve_core(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+               G: np.ndarray | None, l: np.ndarray | None, u: np.ndarray | None, *,
+               hard: ProxQPSettings, soft: ProxQPSettings, w1: float, w2: float,
+               polish: bool, shortcut: bool, closed_form: bool = True,
+               solver: HardSolver | None = None, block: int = 0) -> CoreResult:
+    """Answer a batch of QPs by the paths of the module docstring.
+
+    Args:
+        P: ``(B, n, n)``; q, lb, ub: ``(B, n)``; G: ``(1 or B, r, n)`` or None;
+            l, u: ``(B, r)`` or None (``+-inf``: no bound). All float64.
+        hard, soft: ProxQP settings of the hard and the softened problem.
+        w1, w2: slack weights of the softened problem.
+        polish: polish ProxQP's answers on their active set (machine precision) and record
+            every element's active set in ``groups`` (what the gradient needs).
+        shortcut: try the certified active-set path before ProxQP.
+        closed_form: use the exact closed form where it applies.
+        block: block size of the block-diagonal Hessians (``m`` for the cooperative QP;
+            checked here, ignored where it does not hold), 0 for dense.
+        solver: ProxQP driver with ``batch_qp.solve_batch``'s signature (default: that).
+
+    Returns:
+        A ``CoreResult``.
+    """
+    solver = solver or batch_qp.solve_batch
+    prob = (P, q, lb, ub, G, l, u)
+    Bsz, n = q.shape
+    r = 0 if G is None else G.shape[-2]
+    x = np.zeros((Bsz, n))
+    path = np.full(Bsz, PATH_PROXQP, np.int8)
+    solved = np.zeros(Bsz, bool)
+    refined = np.zeros(Bsz, bool)
+    iters = np.zeros(Bsz, np.int64)
+    groups: list[Group] = []
+    todo = np.arange(Bsz)
+    block = block_size(P, block) if (polish or shortcut) else 0
+    if closed_form and r == 0 and _is_diagonal(P):
+        d = np.einsum("bii->bi", P)
+        x_cf = -q / d
+        x = np.clip(x_cf, lb, ub)
+        s_box = np.where(x_cf > ub, 1, np.where(x_cf < lb, -1, 0)).astype(np.int8)
+        path[:], solved[:], refined[:] = PATH_CLOSED_FORM, True, True
+        if polish:
+            pt = kkt_solve(*prob, s_box, None, block)
+            groups.append(Group(todo, False, P, None, s_box, None, pt, block))
+        todo = todo[:0]
+    elif shortcut:
+        s_box, s_row = admm_signs(*prob)
+        res = solve_active_set(*prob, max_iter=4, s_box0=s_box, s_row0=s_row, block=block)
+        ok = np.flatnonzero(res.ok)
+        x[ok] = res.point.x[ok]
+        path[ok], solved[ok], refined[ok] = PATH_ACTIVE_SET, True, True
+        pt = KKTPoint(*(a[ok] for a in res.point))
+        groups.append(Group(ok, False, P[ok], G, res.s_box[ok],
+                            res.s_row[ok] if r else None, pt, block))
+        todo = np.flatnonzero(~res.ok)
+    if todo.size:
+        sub = prob if todo.size == Bsz else _take(prob, todo)
+        x_h, sol, ok, s_box, s_row, pt = _proxqp(sub, hard, polish, solver, block)
+        need_soft = ~sol.solved if r else np.zeros(len(todo), bool)
+        keep = ~need_soft
+        k = todo[keep]
+        x[k], solved[k], refined[k] = x_h[keep], sol.solved[keep] | ok[keep], ok[keep]
+        iters[todo] = sol.iterations
+        if polish:
+            G_k = None if r == 0 else sub[4] if sub[4].shape[0] == 1 else sub[4][keep]
+            groups.append(Group(k, False, sub[0][keep], G_k, s_box[keep],
+                                None if s_row is None else s_row[keep],
+                                KKTPoint(*(a[keep] for a in pt)), block))
+        if need_soft.any():
+            js = todo[need_soft]
+            sp = soft_problem(*_take(prob, js), w1, w2)
+            b_s = block_size(sp[0], block) if block else 0
+            x_s, sol_s, ok_s, sb_s, sr_s, pt_s = _proxqp(sp, soft, polish, solver, b_s)
+            x[js], solved[js], refined[js] = x_s[:, :n], sol_s.solved | ok_s, ok_s
+            path[js] = PATH_PROXQP_SOFT
+            iters[js] += sol_s.iterations
+            if polish:
+                groups.append(Group(js, True, sp[0], sp[4], sb_s, sr_s, pt_s, b_s))
+    bad = ~np.isfinite(x).all(-1)
+    if bad.any():
+        # never NaN: the box-free optimum, then the box (its gradient: that of the clamp)
+        jb = np.flatnonzero(bad)
+        with np.errstate(all="ignore"):
+            x_cf = np.linalg.solve(P[jb], -q[jb, :, None])[..., 0]
+        x_cf = np.nan_to_num(x_cf, nan=0.0, posinf=0.0, neginf=0.0)
+        x[jb] = np.clip(x_cf, lb[jb], ub[jb])
+        path[jb], solved[jb], refined[jb] = PATH_FALLBACK, False, False
+        s_box = np.where(x_cf > ub[jb], 1, np.where(x_cf < lb[jb], -1, 0)).astype(np.int8)
+        for g in groups:  # the fallback answer replaces the failed one's gradient
+            keep = ~np.isin(g.idx, jb)
+            if not keep.all():
+                g.idx, g.P, g.s_box = g.idx[keep], g.P[keep], g.s_box[keep]
+                g.G = g.G if g.G is None or g.G.shape[0] == 1 else g.G[keep]
+                g.s_row = None if g.s_row is None else g.s_row[keep]
+                g.point = KKTPoint(*(a[keep] for a in g.point))
+        if polish:
+            pt = kkt_solve(P[jb], q[jb], lb[jb], ub[jb], None, None, None, s_box, None)
+            groups.append(Group(jb, False, P[jb], None, s_box, None, pt))
+    x_box = np.clip(x, lb, ub)
+    clamped = (np.abs(x_box - x) > 1e-9).any(-1)
+    return CoreResult(x_box, path, solved, refined, clamped, iters, groups)
+
+
+class QPSolutionFn(torch.autograd.Function):
+    """``x(P, q, lb, ub, G, l, u)`` solved by ``solve_core``; backward is the implicit
+    gradient of each element's active set (``active_set.kkt_adjoint``), value and gradient
+    straight-through where an answer is not certified (as ProxQP's point is then kept)."""
+
+    @staticmethod
+    def forward(ctx, P, q, lb, ub, G, l, u, kwargs: dict, out: dict):  # noqa: ANN001, ANN205
+        arrays = [None if t is None else t.detach().numpy() for t in (P, q, lb, ub, G, l, u)]
+        res = solve_core(*arrays, **kwargs)
+        out["result"] = res
+        ctx.res, ctx.n = res, q.shape[1]
+        ctx.G_shape = None if G is None else G.shape
+        return torch.from_numpy(res.x)
+
+    @staticmethod
+    def backward(ctx, gx):  # noqa: ANN001, ANN205
+        res, n = ctx.res, ctx.n
+        Bsz = gx.shape[0]
+        gx = gx.detach().numpy()
+        acc = {"P": np.zeros((Bsz, n, n)), "q": np.zeros((Bsz, n)), "lb": np.zeros((Bsz, n)),
+               "ub": np.zeros((Bsz, n))}
+        if ctx.G_shape is not None:
+            r = ctx.G_shape[1]
+            acc |= {"G": np.zeros((Bsz, r, n)), "l": np.zeros((Bsz, r)), "u": np.zeros((Bsz, r))}
+        for g in res.groups:
+            if not g.idx.size:
+                continue
+            g_in = gx[g.idx]
+            if g.soft:
+                g_in = np.concatenate([g_in, np.zeros((len(g.idx), g.P.shape[1] - n))], -1)
+            grads = kkt_adjoint(g.P, g.G, g.s_box, g.s_row, g.point, g_in, g.block)
+            if g.soft:
+                grads = hard_gradients(grads, n, ctx.G_shape[1])
+            for k, v in grads.items():
+                if v is not None and k in acc:
+                    acc[k][g.idx] += v
+        if ctx.G_shape is not None and ctx.G_shape[0] == 1:
+            acc["G"] = acc["G"].sum(0, keepdims=True)
+        outs = [acc.get(k) for k in ("P", "q", "lb", "ub", "G", "l", "u")]
+        return (*(None if o is None else torch.from_numpy(o) for o in outs), None, None)
