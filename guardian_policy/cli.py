@@ -1,6 +1,8 @@
 """The ``guardian-policy`` command line.
 
-    guardian-policy bench {attention,qp,env,all} [options]   benchmarks, figures side by side
+    guardian-policy bench {attention,qp,env,data,train,all}  benchmarks, figures side by side
+    guardian-policy record RECIPE [--a.b=value ...]          record flights into a LeRobot dataset
+    guardian-policy train RECIPE [--a.b=value ...] [--resume] behaviour cloning
     guardian-policy demo [--out DIR]                         the main job (see README)
     guardian-policy play canyon --guardian PATH              fly yourself with the guardian
 
@@ -24,6 +26,14 @@ BENCHMARKS = {
     "attention": "guardian_policy.bench.attention",
     "qp": "guardian_policy.bench.qp",
     "env": "guardian_policy.bench.env",
+    "data": "guardian_policy.bench.data",
+    "train": "guardian_policy.bench.train",
+}
+
+#: subcommand -> module whose ``main(argv)`` takes the rest of the command line
+PASSTHROUGH = {
+    "record": ("guardian_policy.data.record", "record flights into a LeRobot dataset (RECIPE [--a.b=value])"),
+    "train": ("guardian_policy.training.train", "behaviour-clone a policy (RECIPE [--a.b=value] [--resume])"),
 }
 
 
@@ -74,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark")
     bench.set_defaults(func=_bench)
 
+    for name, (_, text) in PASSTHROUGH.items():
+        sub.add_parser(name, help=text)  # listed in --help; main() hands them their arguments
+
     demo = sub.add_parser("demo", help="the main job (see README)")
     demo.add_argument("--out", default="outputs/demo", help="output folder (default outputs/demo)")
     demo.add_argument("--episodes", type=int, default=None, help="episodes per pilot (default 20)")
@@ -91,6 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``guardian-policy`` console script."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in PASSTHROUGH:
+        # these parse their own arguments (draccus overrides), --help included
+        module = importlib.import_module(PASSTHROUGH[argv[0]][0])
+        result = module.main(argv[1:])
+        return result if isinstance(result, int) else 0
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

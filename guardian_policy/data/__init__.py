@@ -1,0 +1,64 @@
+"""Demonstration datasets in LeRobot v3.0 format: recording and sequence loading.
+
+Recording (``guardian-policy record RECIPE``): :mod:`~guardian_policy.data.record`,
+features in :mod:`~guardian_policy.data.features`, pilots by name in
+:mod:`~guardian_policy.data.pilots`, closed-loop augmentation in
+:mod:`~guardian_policy.data.augment`, parallel workers and merging in
+:mod:`~guardian_policy.data.parallel`.
+
+Loading for behaviour cloning: :mod:`~guardian_policy.data.loading`.
+
+Nothing here touches the hub: ``HF_HUB_OFFLINE`` defaults to 1 before LeRobot is imported.
+"""
+
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from guardian_policy.data.augment import AugmentConfig  # noqa: E402
+from guardian_policy.data.config import (  # noqa: E402
+    DatasetConfig,
+    EnvConfig,
+    PilotConfig,
+    RecordConfig,
+)
+from guardian_policy.data.features import (  # noqa: E402
+    IMAGE_QUANTIZATION,
+    FeatureMismatchError,
+    check_features,
+    make_features,
+)
+from guardian_policy.data.loading import (  # noqa: E402
+    DatasetFileError,
+    SequenceDataset,
+    batch_to_tensordict,
+    load_normalization_stats,
+    make_dataloader,
+    open_dataset,
+    split_episodes,
+)
+from guardian_policy.data.parallel import merge_datasets  # noqa: E402
+from guardian_policy.data.pilots import PILOTS, make_pilot, register_pilot  # noqa: E402
+
+__all__ = [
+    "IMAGE_QUANTIZATION",
+    "PILOTS",
+    "AugmentConfig",
+    "DatasetConfig",
+    "DatasetFileError",
+    "EnvConfig",
+    "FeatureMismatchError",
+    "PilotConfig",
+    "RecordConfig",
+    "SequenceDataset",
+    "batch_to_tensordict",
+    "check_features",
+    "load_normalization_stats",
+    "make_dataloader",
+    "make_features",
+    "make_pilot",
+    "merge_datasets",
+    "open_dataset",
+    "register_pilot",
+    "split_episodes",
+]

@@ -1,0 +1,88 @@
+"""The recording config: a draccus dataclass that YAML recipes and ``--a.b=value`` fill."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from guardian_policy.data.augment import AugmentConfig
+from guardian_policy.data.features import DEFAULT_TASK
+
+
+@dataclass
+class EnvConfig:
+    """Which env is flown."""
+
+    id: str = "guardian_policy/CanyonRun-v0"
+    """Registered gymnasium id (``module:id`` imports ``module`` first)."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of ``gymnasium.make``."""
+    image_key: str = "raycast"
+    """The image entry of the Dict observation."""
+    state_key: str | None = "state"
+    """The state vector entry, or null for none."""
+    state_names: list[str] | None = None
+    """Names of the state entries (stored as LeRobot ``names``)."""
+    fps: int | None = None
+    """Control rate (Hz) written as the dataset's fps; null reads ``env.metadata["render_fps"]``."""
+
+
+@dataclass
+class PilotConfig:
+    """Who flies (see :mod:`guardian_policy.data.pilots`)."""
+
+    name: str = "expert"
+    """A name in ``guardian_policy.data.pilots.PILOTS``."""
+    profile: str | None = None
+    """Simulated pilot profile (pilot ``profile``)."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of the pilot's factory."""
+
+
+@dataclass
+class DatasetConfig:
+    """Where and how the LeRobot dataset is written."""
+
+    root: str = "data_local/canyon_expert"
+    """Local folder of the dataset; must not exist (unless ``overwrite``)."""
+    repo_id: str = "local/canyon_expert"
+    """LeRobot repo id (a name only: nothing is pushed)."""
+    task: str = DEFAULT_TASK
+    """LeRobot task string of every frame."""
+    robot_type: str | None = None
+    """LeRobot robot_type (e.g. the aircraft model)."""
+    float_copy: bool = True
+    """Also store the image as lossless float32 (8-bit images resolve 1/255)."""
+    overwrite: bool = False
+    """Delete an existing ``root`` first."""
+
+
+@dataclass
+class RecordConfig:
+    """``guardian-policy record RECIPE [--a.b=value ...]``: record N episodes into a dataset."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    pilot: PilotConfig = field(default_factory=PilotConfig)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    episodes: int = 10
+    """Episodes to record."""
+    seed: int = 0
+    """Episode ``i`` is reset with seed ``seed + i`` (env, pilot and perturbations)."""
+    max_steps: int | None = None
+    """Cut episodes after this many steps (null: the env's own limit)."""
+    workers: int = 1
+    """Worker processes; each records a block of seeds into its own dataset, then they are
+    merged with LeRobot's ``aggregate_datasets``."""
+    progress: bool = True
+    """Show a progress bar (episodes, frames, crashes)."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be a positive integer. Got {self.episodes}.")
+        if self.workers < 1:
+            raise ValueError(f"workers must be a positive integer. Got {self.workers}.")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer or null. Got {self.max_steps}.")
+        if self.env.fps is not None and self.env.fps < 1:
+            raise ValueError(f"env.fps must be a positive integer or null. Got {self.env.fps}.")

@@ -1,0 +1,104 @@
+"""``guardian-policy record RECIPE [--a.b=value ...]``: record a pilot's flights into a
+local LeRobot v3.0 dataset.
+
+``RECIPE`` is a YAML file of :class:`~guardian_policy.data.config.RecordConfig` fields
+(``recipes/record_canyon_expert.yaml``); every field can be overridden on the command
+line, e.g. ``--episodes=3 --dataset.root=data_local/try --env.kwargs='{mode: narrow}'``
+(a dict override is merged into the recipe's dict).
+Nothing is fetched from the hub (``HF_HUB_OFFLINE=1``).
+
+Examples::
+
+    guardian-policy record recipes/record_canyon_expert.yaml --workers=2
+    guardian-policy record recipes/record_canyon_expert.yaml --episodes=3 \\
+        --dataset.root=data_local/three --augment.enabled=true
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from guardian_policy.data.config import (  # noqa: F401  (re-exported: the config lives here)
+    DatasetConfig,
+    EnvConfig,
+    PilotConfig,
+    RecordConfig,
+)
+from guardian_policy.data.recorder import RecordSummary, record_to
+
+USAGE = "usage: guardian-policy record RECIPE.yaml [--a.b=value ...]  (--help for the fields)"
+
+
+def parse_config(argv: list[str]) -> RecordConfig:
+    """RecordConfig from ``[RECIPE, --overrides...]`` (``RECIPE`` may be omitted: defaults)."""
+    import draccus
+
+    recipe = None
+    if argv and not argv[0].startswith("-"):
+        recipe, argv = argv[0], argv[1:]
+        if not Path(recipe).is_file():
+            raise FileNotFoundError(f"RECIPE must be a YAML file. Got {recipe!r} (no such file).")
+    return draccus.parse(config_class=RecordConfig, config_path=recipe, args=argv)
+
+
+def run(cfg: RecordConfig) -> RecordSummary:
+    """Record ``cfg.episodes`` episodes (seeds ``cfg.seed + i``) into ``cfg.dataset.root``."""
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from tqdm import tqdm
+
+    import datasets
+
+    datasets.disable_progress_bars()
+    root = Path(cfg.dataset.root)
+    if root.exists() and cfg.dataset.overwrite:
+        shutil.rmtree(root)
+    seeds = [cfg.seed + i for i in range(cfg.episodes)]
+    bar = tqdm(
+        total=cfg.episodes,
+        unit="ep",
+        desc=f"record {cfg.pilot.name}",
+        disable=not cfg.progress,
+        file=sys.stderr,
+    )
+    try:
+        if cfg.workers > 1:
+            from guardian_policy.data.parallel import record_parallel
+
+            summary = record_parallel(cfg, root, seeds, bar)
+        else:
+            state = {"frames": 0, "crashes": 0}
+
+            def progress(ev: dict) -> None:
+                state["frames"] += ev["frames"]
+                state["crashes"] += int(ev["crash"])
+                bar.set_postfix(frames=state["frames"], crashes=state["crashes"], refresh=False)
+                bar.update(1)
+
+            summary = record_to(cfg, root, seeds, progress)
+    finally:
+        bar.close()
+    how = "interrupted; kept" if summary.interrupted else "recorded"
+    print(
+        f"{how} {summary.episodes} episodes, {summary.frames} frames, {summary.crashes} crashes"
+        + (f" -> {summary.root}" if summary.episodes else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``guardian-policy record``; returns the exit status (130: interrupted)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        print(USAGE, file=sys.stderr)
+        return 2
+    summary = run(parse_config(argv))
+    return 130 if summary.interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

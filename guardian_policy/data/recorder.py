@@ -1,0 +1,337 @@
+"""Record episodes of a pilot in a gymnasium env into a local LeRobot v3.0 dataset.
+
+Never lose data: SIGINT (Ctrl-C) and SIGTERM only ask the recorder to stop; it checks
+between env steps, drops the episode in progress (and says so), and ``finalize()`` s the
+dataset, so every completed episode stays loadable. Signals that arrive while an episode
+is being saved wait for the save to finish.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import shutil
+import signal
+import sys
+import threading
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from guardian_policy.data import features as F
+from guardian_policy.data.augment import Perturber
+from guardian_policy.data.config import EnvConfig, RecordConfig
+from guardian_policy.data.metadata import append_episode_meta, write_recording_meta
+from guardian_policy.data.pilots import make_pilot, reset_pilot
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+class StopRequest:
+    """Turns SIGINT / SIGTERM into a flag while active (main thread only), then restores.
+
+    ``signum`` is the first signal received (None: none yet).
+    """
+
+    def __init__(self, signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        self.signals = tuple(signals)
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.signum is None:
+            self.signum = signum
+            print(
+                f"\n{signal.Signals(signum).name} received: stopping after this step, "
+                "keeping the completed episodes.",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for s in self.signals:
+                self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, old in self._old.items():
+            signal.signal(s, old)
+        self._old.clear()
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+
+@dataclass
+class RecordSummary:
+    """What a recording produced."""
+
+    root: str
+    episodes: int
+    frames: int
+    crashes: int
+    interrupted: bool
+    dropped_frames: int
+    """Frames of the partial episode dropped at an interruption (0: none)."""
+
+
+def make_env(env_cfg: EnvConfig) -> gym.Env:
+    """``gymnasium.make(env_cfg.id, **env_cfg.kwargs)``; ``guardian_policy/...`` ids are
+    registered on demand (by name: the env layer sits above this one)."""
+    if env_cfg.id.startswith("guardian_policy/") and env_cfg.id not in gym.registry:
+        importlib.import_module("guardian_policy.envs")
+    try:
+        return gym.make(env_cfg.id, **env_cfg.kwargs)
+    except gym.error.Error as err:
+        raise ValueError(f"env.id {env_cfg.id!r} cannot be made: {err}") from err
+
+
+def env_fps(cfg: RecordConfig, env: gym.Env) -> int:
+    fps = cfg.env.fps or env.metadata.get("render_fps") or env.unwrapped.metadata.get("render_fps")
+    if not fps:
+        raise ValueError(
+            f"env.fps must be set: {cfg.env.id} has no metadata['render_fps']. Got None."
+        )
+    if abs(fps - round(fps)) > 1e-9:
+        raise ValueError(
+            f"env.fps must be an integer (LeRobot datasets have integer fps). Got {fps}."
+        )
+    return int(round(fps))
+
+
+def _gaze(pilot: Any, t: float) -> np.ndarray:
+    fn = getattr(pilot, "gaze", None)
+    return F.gaze_vector(None if fn is None else fn(t))
+
+
+class Recorder:
+    """Flies ``pilot`` in ``env`` and writes each completed episode to ``dataset``.
+
+    Args:
+        cfg: the recording config (env keys, dataset task, augmentation, step cap).
+        env: the env (Dict observation with ``cfg.env.image_key``).
+        pilot: ``reset(seed)``, ``act(obs, info) -> (A,)``, optional ``gaze(t)``.
+        dataset: a ``LeRobotDataset`` made by ``create`` with :func:`make_features`.
+        progress: called with an event dict after every saved episode.
+    """
+
+    def __init__(
+        self,
+        cfg: RecordConfig,
+        env: gym.Env,
+        pilot: Any,
+        dataset: Any,
+        progress: ProgressFn | None = None,
+    ) -> None:
+        self.cfg, self.env, self.pilot, self.dataset = cfg, env, pilot, dataset
+        self.progress = progress
+        self.fps = dataset.fps
+        space = env.action_space
+        self.perturber = Perturber(cfg.augment, space.low, space.high, env)
+        self.image_key = cfg.env.image_key
+        self.img_ft = F.image_feature_key(self.image_key)
+        self.float_ft = F.float_feature_key(self.image_key) if cfg.dataset.float_copy else None
+        self.episodes = self.frames = self.crashes = 0
+
+    def _frame(
+        self, obs: dict, label, applied, perturbed, reward, done, info, caught, gaze
+    ) -> dict:
+        return F.build_frame(
+            obs,
+            image_key=self.image_key,
+            state_key=self.cfg.env.state_key,
+            float_copy=self.float_ft is not None,
+            label=label,
+            applied=applied,
+            gaze=gaze,
+            reward=reward,
+            done=done,
+            crash=bool(info.get("crash", False)),
+            caught=caught,
+            intervention=bool(info.get("intervention", False)),
+            perturbed=perturbed,
+            task=self.cfg.dataset.task,
+        )
+
+    def episode(self, seed: int, stop: StopRequest) -> dict[str, Any] | None:
+        """Fly and save one episode; None if a stop was requested before it ended (the
+        partial episode is then dropped)."""
+        env, pilot, ds = self.env, self.pilot, self.dataset
+        obs, info = env.reset(seed=seed)
+        reset_pilot(pilot, seed)
+        self.perturber.reset(seed)
+        cap = self.cfg.max_steps
+        step, ret, caught_total = 0, 0.0, int(info.get("waypoints_caught", 0))
+        while True:
+            if stop.requested:
+                return None
+            label = np.asarray(pilot.act(obs, info), dtype=np.float32)
+            applied, perturbed = self.perturber(step, label)
+            gaze = _gaze(pilot, step / self.fps)
+            next_obs, reward, terminated, truncated, next_info = env.step(applied)
+            caught_now = int(next_info.get("waypoints_caught", caught_total))
+            step += 1
+            done = bool(terminated or truncated or (cap is not None and step >= cap))
+            ds.add_frame(
+                self._frame(
+                    obs,
+                    label,
+                    applied,
+                    perturbed,
+                    float(reward),
+                    done,
+                    next_info,
+                    caught_now > caught_total,
+                    gaze,
+                )
+            )
+            ret += float(reward)
+            caught_total = caught_now
+            obs, info = next_obs, next_info
+            if done:
+                break
+        ds.save_episode()
+        index = ds.meta.total_episodes - 1
+        record = {
+            "episode_index": index,
+            "seed": int(seed),
+            "length": step,
+            "crash": bool(info.get("crash", False)),
+            "crash_cause": str(info.get("crash_cause", "")),
+            "waypoints_caught": caught_total,
+            "return": ret,
+            "pilot": dataclasses.asdict(self.cfg.pilot),
+            "env": dataclasses.asdict(self.cfg.env),
+            "augment": dataclasses.asdict(self.cfg.augment),
+            "max_steps": cap,
+        }
+        append_episode_meta(ds.root, record)
+        self.episodes += 1
+        self.frames += step
+        self.crashes += int(record["crash"])
+        return record
+
+    def run(self, seeds: Sequence[int]) -> RecordSummary:
+        """Record one episode per seed; stop cleanly on SIGINT / SIGTERM."""
+        ds = self.dataset
+        dropped = 0
+        with StopRequest() as stop, warnings.catch_warnings():
+            # LeRobot's histogram of bool flags warns once per flag and episode.
+            warnings.filterwarnings("ignore", "Converting input from bool", RuntimeWarning)
+            # datasets converts the (1,)-shaped scalar features with float(array).
+            warnings.filterwarnings(
+                "ignore", "Conversion of an array with ndim > 0", DeprecationWarning
+            )
+            try:
+                for seed in seeds:
+                    record = self.episode(int(seed), stop)
+                    if record is None:
+                        break
+                    if self.progress is not None:
+                        self.progress(
+                            {
+                                "event": "episode",
+                                "frames": record["length"],
+                                "crash": record["crash"],
+                            }
+                        )
+            finally:
+                buf = ds.episode_buffer
+                if buf is not None and buf.get("size", 0) > 0:
+                    dropped = int(buf["size"])
+                    ds.clear_episode_buffer()
+                    print(
+                        f"dropped the partial episode {self.episodes} ({dropped} frames "
+                        "recorded before the stop); it is not in the dataset.",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                ds.finalize()
+                # Temporary PNGs of images live under images/ until an episode is saved.
+                shutil.rmtree(Path(ds.root) / "images", ignore_errors=True)
+        return RecordSummary(
+            str(ds.root), self.episodes, self.frames, self.crashes, stop.requested, dropped
+        )
+
+
+def record_to(
+    cfg: RecordConfig, root: str | Path, seeds: Sequence[int], progress: ProgressFn | None = None
+) -> RecordSummary:
+    """Record ``seeds`` into a new dataset at ``root`` (must not exist).
+
+    A recording that completes no episode leaves no folder (an empty LeRobot dataset
+    cannot be loaded).
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    import datasets
+
+    datasets.disable_progress_bars()
+    root = Path(root)
+    if root.exists():
+        raise FileExistsError(
+            f"dataset.root {str(root)!r} already exists; LeRobot creates datasets in a new folder. "
+            "Choose another root or pass --dataset.overwrite=true."
+        )
+    env = make_env(cfg.env)
+    try:
+        pilot = make_pilot(cfg.pilot.name, env, profile=cfg.pilot.profile, **cfg.pilot.kwargs)
+        feats = F.make_features(
+            env.observation_space,
+            env.action_space,
+            image_key=cfg.env.image_key,
+            state_key=cfg.env.state_key,
+            state_names=cfg.env.state_names,
+            float_copy=cfg.dataset.float_copy,
+        )
+        ds = LeRobotDataset.create(
+            cfg.dataset.repo_id,
+            fps=env_fps(cfg, env),
+            features=feats,
+            root=root,
+            robot_type=cfg.dataset.robot_type,
+            use_videos=False,
+        )
+        try:
+            write_recording_meta(
+                root,
+                {
+                    "config": _config_dict(cfg),
+                    "seeds": [int(s) for s in seeds],
+                    "version": _version(),
+                },
+            )
+            summary = Recorder(cfg, env, pilot, ds, progress).run(seeds)
+        except BaseException:
+            # an error (or a signal before the recorder took over): keep completed
+            # episodes, leave no empty dataset behind
+            if ds.meta.total_episodes == 0:
+                shutil.rmtree(root, ignore_errors=True)
+            raise
+    finally:
+        env.close()
+    if summary.episodes == 0:
+        shutil.rmtree(root, ignore_errors=True)
+        print(
+            f"no episode was completed; removed the empty dataset folder {root}.",
+            file=sys.stderr,
+            flush=True,
+        )
+    return summary
+
+
+def _config_dict(cfg: RecordConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)
+
+
+def _version() -> str:
+    from guardian_policy import __version__
+
+    return __version__

@@ -1,0 +1,245 @@
+"""Recording: round trip within the stated quantization, regeneration from metadata,
+augmentation labels, the recipe CLI and its errors."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from guardian_policy.data import IMAGE_QUANTIZATION, make_features
+from guardian_policy.data.loading import open_dataset
+from guardian_policy.data.metadata import read_episode_meta
+from guardian_policy.data.recorder import record_to
+from guardian_policy.data.toy import TOY_ID, toy_record_config
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _private_hf_cache(tmp_path_factory):
+    # LeRobot loads parquet through datasets.Dataset.from_parquet, which copies every
+    # dataset it opens into the HF cache; keep the tests' copies out of ~/.cache.
+    import datasets.config
+
+    old = datasets.config.HF_DATASETS_CACHE
+    datasets.config.HF_DATASETS_CACHE = tmp_path_factory.mktemp("hf_cache")
+    yield
+    datasets.config.HF_DATASETS_CACHE = old
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rec") / "toy"
+    cfg = toy_record_config(str(root), episodes=3, max_steps=25, seed=7)
+    cfg.augment.enabled = True
+    cfg.augment.warmup_steps = 2
+    cfg.augment.start_probability = 0.3
+    summary = record_to(cfg, root, [7, 8, 9])
+    return root, summary
+
+
+def _columns(root):
+    ds = open_dataset(root)
+    return ds, ds.hf_dataset.with_format("numpy")[:]
+
+
+def test_round_trip_equals_regenerated_flight(recorded):
+    """Re-flying each episode from its stored seed and applied actions reproduces the
+    recorded frames: the float copy bit-exact, the 8-bit image within 0.5/255."""
+    root, summary = recorded
+    ds, cols = _columns(root)
+    assert ds.meta.total_episodes == summary.episodes == 3
+    assert ds.meta.total_frames == summary.frames == int(len(cols["index"]))
+    meta = read_episode_meta(root)
+    assert [m["seed"] for m in meta] == [7, 8, 9]
+    for m in meta:
+        rows = np.flatnonzero(cols["episode_index"] == m["episode_index"])
+        assert len(rows) == m["length"]
+        env = gym.make(m["env"]["id"], **m["env"]["kwargs"])
+        obs, _ = env.reset(seed=m["seed"])
+        for k, r in enumerate(rows):
+            img = obs["camera"]
+            np.testing.assert_array_equal(cols["observation.camera"][r], img)
+            back = cols["observation.images.camera"][r].transpose(2, 0, 1) / 255.0
+            assert np.abs(back - img).max() <= IMAGE_QUANTIZATION + 1e-7
+            np.testing.assert_array_equal(cols["observation.state"][r], obs["state"])
+            assert cols["frame_index"][r] == k
+            obs, reward, term, trunc, info = env.step(cols["action.applied"][r])
+            assert cols["next.reward"][r] == np.float32(reward)
+            assert bool(cols["crash"][r]) == info["crash"]
+            assert bool(cols["next.done"][r]) == (term or trunc or k == len(rows) - 1)
+        assert term or trunc
+        env.close()
+
+
+def test_replay_tool_regenerates_episodes(recorded):
+    from guardian_policy.data.replay import replay_episode
+
+    root, _ = recorded
+    for ep in range(3):
+        r = replay_episode(root, ep)
+        assert r["max_image_error"] == 0.0 and r["max_state_error"] == 0.0 and r["same_end"]
+    with pytest.raises(ValueError, match="episode must be an episode of"):
+        replay_episode(root, 7)
+
+
+def test_lerobot_reader_agrees_with_columns(recorded):
+    """LeRobot's own __getitem__ returns the image as float (C, H, W) in [0, 1]."""
+    root, _ = recorded
+    ds, cols = _columns(root)
+    item = ds[5]
+    assert tuple(item["observation.images.camera"].shape) == (3, 12, 16)
+    np.testing.assert_allclose(item["observation.camera"].numpy(), cols["observation.camera"][5])
+    assert (
+        np.abs(item["observation.images.camera"].numpy() - cols["observation.camera"][5]).max()
+        <= IMAGE_QUANTIZATION + 1e-7
+    )
+
+
+def test_augmentation_relabels_with_pilot_action(recorded):
+    """Perturbed frames apply a held random action but keep the pilot's action as label;
+    unperturbed frames apply the label."""
+    root, _ = recorded
+    _, cols = _columns(root)
+    pert = cols["perturbed"].astype(bool)
+    assert pert.any() and (~pert).any()
+    np.testing.assert_array_equal(cols["action"][~pert], cols["action.applied"][~pert])
+    assert (np.abs(cols["action"][pert] - cols["action.applied"][pert]).max(axis=1) > 0).all()
+    gaze = cols["observation.gaze"]
+    assert (gaze[:, 2] == 1).all() and (gaze[:, :2] >= 0).all() and (gaze[:, :2] <= 1).all()
+
+
+def test_features_and_per_episode_metadata(recorded):
+    root, _ = recorded
+    info = json.loads((root / "meta" / "info.json").read_text())
+    f = info["features"]
+    assert f["observation.images.camera"]["dtype"] == "image"
+    assert f["observation.camera"]["dtype"] == "float32"
+    assert f["observation.state"]["names"] == ["y", "z", "vy", "vz"]
+    for key in (
+        "action",
+        "action.applied",
+        "observation.gaze",
+        "crash",
+        "waypoint_caught",
+        "intervention",
+        "perturbed",
+        "next.reward",
+        "next.done",
+    ):
+        assert key in f
+    assert info["fps"] == 20 and info["codebase_version"] == "v3.0"
+    assert not (root / "images").exists()
+    m = read_episode_meta(root)[0]
+    assert {"seed", "pilot", "env", "augment", "length", "crash", "crash_cause"} <= set(m)
+
+
+def test_make_features_rejects_bad_spaces():
+    env = gym.make(TOY_ID)
+    with pytest.raises(ValueError, match="image_key must name an entry"):
+        make_features(env.observation_space, env.action_space, image_key="rgb")
+    with pytest.raises(TypeError, match="observation_space must be a gymnasium Dict"):
+        make_features(env.observation_space["camera"], env.action_space, image_key="camera")
+    with pytest.raises(ValueError, match="state_names must have 4 entries"):
+        make_features(
+            env.observation_space, env.action_space, image_key="camera", state_names=["a"]
+        )
+
+
+def test_cli_recipe_and_overrides(tmp_path):
+    from guardian_policy.data.record import main, parse_config
+
+    recipe = tmp_path / "toy.yaml"
+    root = tmp_path / "cli"
+    recipe.write_text(
+        f"env:\n  id: '{TOY_ID}'\n  image_key: camera\n  kwargs: {{max_steps: 5}}\n"
+        f"pilot:\n  name: toy\ndataset:\n  root: {root}\nepisodes: 4\nprogress: false\n"
+    )
+    # draccus merges a dict override into the recipe's dict
+    cfg = parse_config([str(recipe), "--episodes=2", "--env.kwargs={max_steps: 6}"])
+    assert cfg.episodes == 2 and cfg.env.kwargs == {"max_steps": 6}
+    assert main([str(recipe), "--episodes=2", "--env.kwargs={max_steps: 6}"]) == 0
+    assert json.loads((root / "meta" / "info.json").read_text())["total_frames"] == 12
+    with pytest.raises(FileExistsError, match="already exists"):
+        main([str(recipe), "--episodes=1"])
+    assert main([str(recipe), "--episodes=1", "--dataset.overwrite=true"]) == 0
+    with pytest.raises(FileNotFoundError, match="RECIPE must be a YAML file"):
+        main([str(tmp_path / "nope.yaml")])
+
+
+def test_unknown_pilot_and_missing_profile(tmp_path, monkeypatch):
+    cfg = toy_record_config(str(tmp_path / "x"), episodes=1)
+    cfg.pilot.name = "nobody"
+    with pytest.raises(ValueError, match="pilot.name must be one of"):
+        record_to(cfg, tmp_path / "x", [0])
+    cfg.pilot.name = "profile"
+    with pytest.raises(ValueError, match="pilot.profile must name a simulated pilot profile"):
+        record_to(cfg, tmp_path / "x", [0])
+    # until the pilots package exists, naming a profile fails and says what is missing
+    monkeypatch.setitem(sys.modules, "guardian_policy.pilots", None)
+    cfg.pilot.profile = "novice"
+    with pytest.raises(ValueError, match="pilot profile 'novice' needs guardian_policy.pilots"):
+        record_to(cfg, tmp_path / "y", [0])
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_registered_pilot_hook(tmp_path):
+    from guardian_policy.data.pilots import PILOTS, register_pilot
+    from guardian_policy.data.toy import ToyPilot
+
+    register_pilot("toy_calm", lambda env, profile=None, **kw: ToyPilot(noise=0.0))
+    try:
+        cfg = toy_record_config(str(tmp_path / "h"), episodes=1, max_steps=3)
+        cfg.pilot.name = "toy_calm"
+        assert record_to(cfg, tmp_path / "h", [0]).frames == 3
+        with pytest.raises(ValueError, match="already registered"):
+            register_pilot("toy_calm", ToyPilot)
+    finally:
+        PILOTS.pop("toy_calm")
+
+
+def test_recipes_parse():
+    from guardian_policy.data.record import parse_config
+
+    expert = parse_config([str(REPO / "recipes" / "record_canyon_expert.yaml")])
+    assert expert.env.id == "guardian_policy/CanyonRun-v0" and expert.pilot.name == "expert"
+    hours = expert.episodes * 9000 / 130 / 3600  # F-16 episode: 9 km at 130 m/s
+    assert 1.9 < hours < 2.2
+    pilot = parse_config([str(REPO / "recipes" / "record_canyon_pilot.yaml")])
+    assert pilot.pilot.name == "profile" and pilot.pilot.profile
+
+
+def test_state_perturbation_uses_env_hook():
+    from guardian_policy.data.augment import AugmentConfig, Perturber
+
+    calls = []
+
+    class Core:
+        def perturb(self, rng, position_m, heading_rad, attitude_rad):
+            calls.append((position_m, heading_rad, attitude_rad))
+
+    cfg = AugmentConfig(
+        enabled=True,
+        mode="state",
+        start_probability=1.0,
+        warmup_steps=1,
+        min_steps=3,
+        max_steps=3,
+        position_m=5.0,
+    )
+    p = Perturber(cfg, -np.ones(2), np.ones(2), Core())
+    p.reset(0)
+    label = np.array([0.1, -0.2], np.float32)
+    out = [p(t, label) for t in range(5)]
+    assert [f for _, f in out] == [False, True, True, True, True]  # a new burst starts at t=4
+    assert all(a is label for a, _ in out) and len(calls) == 2 and calls[0][0] == 5.0
+    with pytest.raises(ValueError, match="augment.mode='state' needs an env with a perturb"):
+        Perturber(cfg, -np.ones(2), np.ones(2), gym.make(TOY_ID))
+    with pytest.raises(ValueError, match="augment.min_steps and augment.max_steps"):
+        AugmentConfig(min_steps=5, max_steps=2)
