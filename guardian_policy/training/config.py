@@ -1,0 +1,195 @@
+"""The training config: draccus dataclasses that YAML recipes and ``--a.b=value`` fill.
+
+``guardian-policy train recipes/guardian_canyon_cfc.yaml --optim.lr=1e-3 --steps=500``
+
+Seeds used by training and evaluation (all disjoint):
+
+=================  ==============================================================
+seeds              used for
+=================  ==============================================================
+0 .. 99            held-out test seeds (the model card's figures); never trained on
+1000 .. 1103       expert demonstrations (``recipes/record_canyon_expert.yaml``)
+2000 .. 2049       pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
+5000 .. 5099       closed-loop validation during training (``eval.first_seed``)
+>= 10000           the expert's own tuning seeds
+=================  ==============================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from guardian_policy.policies.configuration_guardian import GuardianConfig
+
+TEST_SEEDS = range(0, 100)
+EXPERT_TUNING_SEEDS_FROM = 10_000
+METRICS = ("reward", "waypoint_fraction", "crash_rate")
+
+
+@dataclass
+class DataConfig:
+    """Which demonstrations, cut how."""
+
+    root: str = "datasets/canyon_expert_small"
+    """Local LeRobot v3.0 dataset root (nothing is fetched)."""
+    image_name: str = "raycast"
+    """Image feature name (``observation.<name>`` float copy, else ``observation.images.<name>``)."""
+    seq_len: int = 32
+    """T: frames per training window (truncated BPTT length; state starts at zero)."""
+    stride: int = 16
+    """Frames between window starts (< seq_len: overlapping windows)."""
+    burn_in: int = 4
+    """Leading frames of each window left out of the loss, so the state warms up first."""
+    val_fraction: float = 0.1
+    """Fraction of episodes held out for the validation loss (split by episode)."""
+    split_seed: int = 0
+    """Seed of the episode split."""
+    num_workers: int = 0
+    """DataLoader worker processes (0: load in the training process)."""
+
+    def __post_init__(self) -> None:
+        for name in ("seq_len", "stride"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"data.{name} must be a positive integer. Got {getattr(self, name)}.")
+        if not 0 <= self.burn_in < self.seq_len:
+            raise ValueError(
+                f"data.burn_in must be in [0, data.seq_len={self.seq_len}). Got {self.burn_in}."
+            )
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"data.val_fraction must be in [0, 1). Got {self.val_fraction}.")
+        if self.num_workers < 0:
+            raise ValueError(f"data.num_workers must be >= 0. Got {self.num_workers}.")
+
+
+@dataclass
+class AugmentConfig:
+    """Image augmentation applied to training batches (never to validation)."""
+
+    noise_std: float = 0.02
+    """Std of Gaussian noise added to the image, then clamped to [0, 1] (raycast depth)."""
+    brightness: float = 0.0
+    """RGB only: brightness factor drawn from [1 - b, 1 + b] per sequence."""
+    contrast: float = 0.0
+    """RGB only: contrast factor drawn from [1 - c, 1 + c] per sequence."""
+    saturation: float = 0.0
+    """RGB only: saturation factor drawn from [1 - s, 1 + s] per sequence."""
+
+    def __post_init__(self) -> None:
+        for name in ("noise_std", "brightness", "contrast", "saturation"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= (1.0 if name != "noise_std" else 10.0):
+                raise ValueError(f"augment.{name} must be in [0, 1]. Got {v}.")
+
+
+@dataclass
+class OptimConfig:
+    """AdamW with linear warmup then cosine decay, and gradient-norm clipping."""
+
+    lr: float = 1e-3
+    """Peak learning rate."""
+    weight_decay: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.999)
+    warmup_steps: int = 50
+    """Linear warmup from 0 to ``lr`` over these steps."""
+    min_lr_ratio: float = 0.05
+    """The cosine ends at ``lr * min_lr_ratio``."""
+    grad_clip: float = 1.0
+    """Max global gradient norm (0: no clipping)."""
+
+    def __post_init__(self) -> None:
+        self.betas = tuple(float(b) for b in self.betas)
+        if not self.lr > 0:
+            raise ValueError(f"optim.lr must be positive. Got {self.lr}.")
+        if self.warmup_steps < 0:
+            raise ValueError(f"optim.warmup_steps must be >= 0. Got {self.warmup_steps}.")
+        if not 0.0 <= self.min_lr_ratio <= 1.0:
+            raise ValueError(f"optim.min_lr_ratio must be in [0, 1]. Got {self.min_lr_ratio}.")
+        if self.grad_clip < 0:
+            raise ValueError(f"optim.grad_clip must be >= 0. Got {self.grad_clip}.")
+
+
+@dataclass
+class EvalConfig:
+    """Closed-loop evaluation: the policy flies the env alone on fixed validation seeds."""
+
+    every: int = 500
+    """Evaluate every this many steps (and at the end); 0: only at the end."""
+    episodes: int = 4
+    """Validation seeds ``first_seed .. first_seed + episodes - 1``."""
+    first_seed: int = 5000
+    """5000..5099: disjoint from the test seeds 0..99, the demonstrations and the expert's tuning."""
+    env_id: str = "guardian_policy/CanyonRun-v0"
+    env_kwargs: dict[str, Any] = field(
+        default_factory=lambda: {"mode": "regular", "aircraft": "f16", "control_rate": 20.0}
+    )
+    """Keyword arguments of ``gymnasium.make`` (``max_steps`` shortens episodes)."""
+    observation_key: str = "raycast"
+    """Image entry of the env's Dict observation."""
+    metric: str = "reward"
+    """Closed-loop metric that picks the best checkpoint: reward, waypoint_fraction or crash_rate."""
+    val_batches: int = 20
+    """Validation-loss batches per evaluation (0: all)."""
+
+    def __post_init__(self) -> None:
+        if self.every < 0:
+            raise ValueError(f"eval.every must be >= 0. Got {self.every}.")
+        if self.episodes < 0:
+            raise ValueError(f"eval.episodes must be >= 0. Got {self.episodes}.")
+        if self.metric not in METRICS:
+            raise ValueError(f"eval.metric must be one of {METRICS}. Got {self.metric!r}.")
+        last = self.first_seed + self.episodes - 1
+        if self.episodes and (
+            self.first_seed < TEST_SEEDS.stop or last >= EXPERT_TUNING_SEEDS_FROM
+        ):
+            raise ValueError(
+                f"eval.first_seed must keep validation seeds in [{TEST_SEEDS.stop}, "
+                f"{EXPERT_TUNING_SEEDS_FROM}) (test seeds are 0..99, expert tuning >= 10000). "
+                f"Got seeds {self.first_seed}..{last}."
+            )
+        if self.val_batches < 0:
+            raise ValueError(f"eval.val_batches must be >= 0. Got {self.val_batches}.")
+
+
+@dataclass
+class TrainConfig:
+    """``guardian-policy train RECIPE [--a.b=value ...]``: behaviour cloning of a guardian policy."""
+
+    policy: GuardianConfig = field(default_factory=GuardianConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+    output_dir: str = "runs/guardian"
+    """Run folder: config, dataset fingerprint, checkpoints, TensorBoard logs, final metrics."""
+    steps: int = 1000
+    """Optimizer steps."""
+    batch_size: int = 32
+    """Sequences per step, summed over all processes (each takes batch_size / world_size)."""
+    seed: int = 0
+    """Seeds model init, batch order and augmentation; same seed -> same loss curve."""
+    log_every: int = 10
+    """Log training scalars every this many steps."""
+    save_every: int = 200
+    """Write a resumable checkpoint every this many steps (and at the end)."""
+    keep_last: int = 2
+    """Periodic checkpoints kept (the best one is kept besides)."""
+    num_threads: int = 1
+    """torch intra-op threads per process (0: cores / processes). 1 by default: for these small
+    convs on a shared 2-core CPU, 1 thread measured 3x faster than 2 (guardian-policy bench train)."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    resume: bool = False
+    """Continue the run in ``output_dir`` from its last checkpoint."""
+    overwrite: bool = False
+    """Delete an existing ``output_dir`` first (otherwise a non-empty one is an error unless resuming)."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "log_every", "save_every", "keep_last"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be a positive integer. Got {getattr(self, name)}.")
+        if self.num_threads < 0:
+            raise ValueError(f"num_threads must be >= 0. Got {self.num_threads}.")
+        if self.resume and self.overwrite:
+            raise ValueError("resume and overwrite must not both be true. Got both.")

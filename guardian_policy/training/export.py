@@ -1,0 +1,119 @@
+"""Export a training run's best checkpoint as a shipped policy.
+
+    python -m guardian_policy.training.export runs/canyon_cfc canyon_cfc
+
+writes ``guardian_policy/pretrained/<name>/`` with ``config.json`` and ``model.safetensors``
+(``GuardianPolicy.from_pretrained(name)`` loads them) and ``training_summary.json``: the
+command, the dataset fingerprint, steps, wall time on this machine and the closed-loop
+metrics of the exported checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import shutil
+from pathlib import Path
+from typing import Any
+
+from guardian_policy.policies.modeling_guardian import CONFIG_NAME, PRETRAINED_DIR, WEIGHTS_NAME
+from guardian_policy.training import checkpoint as ckpt
+
+SUMMARY_NAME = "training_summary.json"
+MAX_WEIGHTS_BYTES = 5 * 1024 * 1024
+
+
+def export_pretrained(
+    run_dir: str | Path,
+    name: str,
+    *,
+    which: str = "best",
+    destination: str | Path | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Copy a run's checkpoint into ``guardian_policy/pretrained/<name>/`` with its summary.
+
+    Args:
+        run_dir: a finished (or stopped) training run folder.
+        name: the shipped name (letters, digits, ``_``, ``-``).
+
+    Keyword Args:
+        which: ``"best"`` (by the closed-loop metric) or ``"last"``.
+        destination: parent folder instead of the package's ``pretrained/``.
+        extra: more entries for ``training_summary.json`` (e.g. held-out test figures).
+
+    Returns:
+        the exported folder.
+    """
+    run_dir = Path(run_dir)
+    if not re.fullmatch(r"[A-Za-z0-9_\-]+", str(name)):
+        raise ValueError(f"name must be letters, digits, '_' or '-'. Got {name!r}.")
+    if which not in ("best", "last"):
+        raise ValueError(f"which must be 'best' or 'last'. Got {which!r}.")
+    pointer = ckpt.read_pointer(run_dir, which) or ckpt.read_pointer(run_dir, "last")
+    if pointer is None:
+        raise FileNotFoundError(f"run_dir must hold a training run with checkpoints. Got {run_dir}.")
+    src = Path(pointer["path"])
+    size = (src / WEIGHTS_NAME).stat().st_size
+    if size > MAX_WEIGHTS_BYTES:
+        raise ValueError(f"{src / WEIGHTS_NAME} is {size / 1e6:.1f} MB; shipped weights must be < 5 MB.")
+
+    def read(p: str) -> Any:
+        f = run_dir / p
+        return json.loads(f.read_text()) if f.is_file() else None
+
+    final, info = read("final_metrics.json") or {}, read("run_info.json") or {}
+    fingerprint = read("dataset_fingerprint.json") or {}
+    evals = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines()
+             if ln.strip() and json.loads(ln)["kind"] == "eval"]
+    step = int(pointer["step"]) if "step" in pointer else int(src.name.split("_")[-1])
+    chosen = next((e for e in evals if e["step"] == step), None)
+    summary = {
+        "name": name,
+        "commands": info.get("commands", []),
+        "checkpoint": f"{which} ({src.name})",
+        "checkpoint_step": step,
+        "steps": final.get("steps"),
+        "wall_s": final.get("wall_s"),
+        "samples_per_s": final.get("samples_per_s"),
+        "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+                    "world_size": info.get("world_size"), "device": info.get("device"),
+                    "torch": info.get("torch")},
+        "dataset": {"root": fingerprint.get("root"), "fingerprint": fingerprint.get("fingerprint"),
+                    "info_sha256": fingerprint.get("info_sha256")},
+        "validation_closed_loop": chosen,
+        "final_train_mse": final.get("final_train_mse"),
+        **(extra or {}),
+    }
+    dest = Path(destination) if destination is not None else PRETRAINED_DIR
+    out = dest / name
+    tmp = dest / (name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in (CONFIG_NAME, WEIGHTS_NAME):
+        shutil.copyfile(src / f, tmp / f)
+        os.chmod(tmp / f, 0o644)  # safetensors writes 0600; shipped files are world-readable
+    (tmp / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n")
+    if out.exists():
+        shutil.rmtree(out)
+    os.replace(tmp, out)
+    return out
+
+
+def main(argv: list[str] | None = None) -> Path:
+    """CLI: ``python -m guardian_policy.training.export RUN_DIR NAME [--which last]``."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run_dir")
+    ap.add_argument("name")
+    ap.add_argument("--which", default="best", choices=["best", "last"])
+    args = ap.parse_args(argv)
+    out = export_pretrained(args.run_dir, args.name, which=args.which)
+    print(out)
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,317 @@
+"""The behaviour-cloning loop: read it top to bottom.
+
+seed -> run folder -> data (split by episode) -> policy, AdamW, warmup + cosine ->
+``for step``: batch, augment, masked sequence MSE, backward, clip, step -> log, evaluate
+in closed loop, checkpoint -> final metrics.
+
+The same code runs on one CPU and under ``accelerate launch`` (several processes, CPU or
+GPU): ``accelerate.Accelerator`` wraps the model for gradient averaging, each process takes
+``batch_size / world_size`` sequences of the step's batch (see :mod:`.sampling`), and the
+main process alone logs, evaluates and writes files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from guardian_policy.training import checkpoint as ckpt
+from guardian_policy.training.augment import augment_images
+from guardian_policy.training.config import TrainConfig
+from guardian_policy.training.sampling import StepBatchSampler
+
+
+class BehaviourCloning(nn.Module):
+    """The policy's tensor-level forward as a plain module (what DDP wraps).
+
+    ``forward(obs (B, T, C, H, W), is_init (B, T) bool) -> action (B, T, A)``; each window
+    starts from the zero state (truncated BPTT over ``T`` steps).
+    """
+
+    def __init__(self, policy: nn.Module) -> None:
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, obs: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
+        return self.policy.run(obs, None, is_init)[0]
+
+
+def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean squared error over the frames where ``mask`` is True.
+
+    Args:
+        pred, target: (B, T, A).
+        mask: (B, T) bool (False on end padding and burn-in).
+    """
+    per_frame = (pred - target).pow(2).mean(-1)  # (B, T)
+    m = mask.to(per_frame.dtype)
+    return (per_frame * m).sum() / m.sum().clamp(min=1.0)
+
+
+def warmup_cosine(warmup: int, total: int, min_ratio: float):
+    """LR multiplier: linear 0 -> 1 over ``warmup`` steps, then cosine 1 -> ``min_ratio``."""
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        progress = min(1.0, (step - warmup) / max(1, total - warmup))
+        return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
+    return factor
+
+
+def loss_mask(batch: dict[str, torch.Tensor], burn_in: int) -> torch.Tensor:
+    """(B, T) bool: real frames after the burn-in."""
+    mask = batch["mask"].clone()
+    mask[:, :burn_in] = False
+    return mask
+
+
+@torch.no_grad()
+def validation_loss(policy: nn.Module, loader: Any, burn_in: int, max_batches: int, device) -> float:
+    """Masked MSE over (up to ``max_batches``) validation batches, without augmentation."""
+    total, frames = 0.0, 0.0
+    for i, batch in enumerate(loader):
+        if max_batches and i >= max_batches:
+            break
+        pred = policy.run(batch["observation"].to(device), None, batch["is_init"][..., 0].to(device))[0]
+        mask = loss_mask(batch, burn_in).to(device)
+        n = float(mask.sum())
+        total += float(masked_mse(pred, batch["action"].to(device), mask)) * n
+        frames += n
+    return total / frames if frames else math.nan
+
+
+def _prepare_run_dir(cfg: TrainConfig, main: bool) -> Path:
+    run_dir = Path(cfg.output_dir)
+    if main:
+        has_run = (run_dir / ckpt.CHECKPOINTS).exists() or (run_dir / "metrics.jsonl").exists()
+        if cfg.overwrite and run_dir.exists():
+            shutil.rmtree(run_dir)
+        elif has_run and not cfg.resume:
+            raise FileExistsError(
+                f"output_dir {run_dir} already holds a run. Pass --resume to continue it, "
+                "--overwrite=true to replace it, or another --output_dir."
+            )
+        run_dir.mkdir(parents=True, exist_ok=True)
+    return run_dir
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Keep the metric lines up to ``step`` (a killed run logged past its last checkpoint)."""
+    if path.is_file():
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+        kept = [ln for ln in lines if json.loads(ln)["step"] <= step]
+        ckpt.atomic_write_text(path, "".join(ln + "\n" for ln in kept))
+
+
+def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
+    """Train a policy by behaviour cloning as ``cfg`` says; return the final metrics.
+
+    Args:
+        cfg: the config (recipe + overrides).
+        command: the command line that started the run (kept in the run folder).
+
+    Returns:
+        the content of ``final_metrics.json`` (also written into ``cfg.output_dir``).
+    """
+    import draccus
+    from accelerate import Accelerator
+    from accelerate.utils import set_seed
+    from tqdm import tqdm
+
+    from guardian_policy.data.loading import SequenceDataset, load_frames, split_episodes
+    from guardian_policy.policies import GuardianPolicy
+    from guardian_policy.training.evaluation import evaluate_policy
+
+    t_start = time.perf_counter()
+    accelerator = Accelerator()
+    main, rank, world = accelerator.is_main_process, accelerator.process_index, accelerator.num_processes
+    torch.set_num_threads(cfg.num_threads or max(1, (os.cpu_count() or 1) // world))
+    set_seed(cfg.seed)  # python, numpy, torch: model init depends only on the seed
+    device = accelerator.device
+
+    # --- run folder: config, dataset fingerprint ---
+    run_dir = _prepare_run_dir(cfg, main)
+    accelerator.wait_for_everyone()
+    config_yaml = draccus.dump(cfg)
+    last = ckpt.read_pointer(run_dir) if cfg.resume else None
+    if main:
+        saved = run_dir / ckpt.CONFIG_YAML
+        if last is not None and saved.is_file() and saved.read_text() != config_yaml:
+            print(f"warning: the config differs from the one saved in {saved}", file=sys.stderr)
+        ckpt.atomic_write_text(saved, config_yaml)
+        fingerprint = ckpt.dataset_fingerprint(cfg.data.root)
+        ckpt.atomic_write_text(run_dir / "dataset_fingerprint.json", json.dumps(fingerprint, indent=2))
+        info_path = run_dir / "run_info.json"
+        info = json.loads(info_path.read_text()) if info_path.is_file() else {"commands": []}
+        info["commands"].append(command or " ".join(sys.argv))
+        info.update(world_size=world, device=str(device), torch=torch.__version__)
+        ckpt.atomic_write_text(info_path, json.dumps(info, indent=2))
+
+    # --- data: windows of T frames, split by episode ---
+    frames = load_frames(cfg.data.root, cfg.policy, image_name=cfg.data.image_name)
+    train_eps, val_eps = split_episodes(sorted(frames.episodes), cfg.data.val_fraction, cfg.data.split_seed)
+    train_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=train_eps, stride=cfg.data.stride)
+    val_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=val_eps) if val_eps else None
+
+    # --- policy, optimizer, schedule ---
+    policy = GuardianPolicy(cfg.policy, write_saliency=False)
+    model = BehaviourCloning(policy)
+    o = cfg.optim
+    optimizer = torch.optim.AdamW(model.parameters(), lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, warmup_cosine(o.warmup_steps, cfg.steps, o.min_lr_ratio)
+    )
+    model, optimizer = accelerator.prepare(model, optimizer)
+    policy = accelerator.unwrap_model(model).policy
+
+    start, extra = 0, {}
+    if last is not None:
+        start, extra = ckpt.load_checkpoint(last["path"], policy, optimizer, scheduler)
+        if main:
+            print(f"resuming {run_dir} from step {start}", file=sys.stderr)
+    elif cfg.resume and main:
+        print(f"no checkpoint in {run_dir}: starting from step 0", file=sys.stderr)
+    best = extra.get("best")  # {"step", "score", ...} of the best closed-loop evaluation
+    wall_before = float(extra.get("wall_s", 0.0))
+
+    sampler = StepBatchSampler(len(train_ds), cfg.batch_size, cfg.seed, cfg.steps,
+                               start_step=start, rank=rank, world_size=world)
+    loader = torch.utils.data.DataLoader(train_ds, batch_sampler=sampler,
+                                         num_workers=cfg.data.num_workers)
+    val_loader = (torch.utils.data.DataLoader(val_ds, batch_size=max(1, cfg.batch_size // world))
+                  if val_ds is not None else None)
+
+    writer, metrics_path = None, run_dir / "metrics.jsonl"
+    if main:
+        from torch.utils.tensorboard import SummaryWriter
+
+        _truncate_metrics(metrics_path, start)
+        writer = SummaryWriter(str(run_dir / "tb"), purge_step=start + 1 if start else None)
+        print(f"train: {len(train_eps)} episodes / {len(train_ds)} windows, val: {len(val_eps)} "
+              f"episodes; {world} process(es) on {device}", file=sys.stderr)
+
+    def log(record: dict[str, Any]) -> None:
+        with open(metrics_path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    def evaluate_and_save(step: int) -> dict[str, Any]:
+        """Validation loss + closed-loop flights (main), checkpoint, best pointer."""
+        nonlocal best
+        record: dict[str, Any] = {"step": step}
+        if main:
+            policy.eval()
+            if val_loader is not None:
+                record["val_mse"] = validation_loss(policy, val_loader, cfg.data.burn_in,
+                                                    cfg.eval.val_batches, device)
+                writer.add_scalar("losses/val_mse", record["val_mse"], step)
+            e = cfg.eval
+            if e.episodes:
+                seeds = range(e.first_seed, e.first_seed + e.episodes)
+                res = evaluate_policy(policy, seeds, env_id=e.env_id, env_kwargs=e.env_kwargs,
+                                      observation_key=e.observation_key)
+                for k in ("reward", "crash_rate", "waypoint_fraction", "mean_steps", "wall_s"):
+                    record[k] = res[k]
+                    writer.add_scalar(f"eval/{k}", res[k], step)
+                sign = -1.0 if e.metric == "crash_rate" else 1.0
+                # ties on the closed-loop metric go to the lower validation loss
+                record["score"] = [sign * res[e.metric], -record.get("val_mse", 0.0)]
+            else:
+                record["score"] = [-record.get("val_mse", 0.0)]
+            policy.train()
+            log({"kind": "eval", **record})
+        return record
+
+    def save(step: int, eval_record: dict[str, Any] | None = None) -> None:
+        nonlocal best
+        if main:
+            if eval_record is not None and (best is None or eval_record["score"] > best["score"]):
+                best = eval_record
+            wall = wall_before + time.perf_counter() - t_start
+            path = ckpt.save_checkpoint(run_dir, step, policy, optimizer, scheduler, config_yaml,
+                                        {"best": best, "wall_s": wall})
+            if best is not None and best["step"] == step:
+                ckpt.mark_best(run_dir, path, best)
+            ckpt.prune_checkpoints(run_dir, cfg.keep_last)
+        accelerator.wait_for_everyone()
+
+    # --- the loop ---
+    bar = tqdm(total=cfg.steps, initial=start, disable=not (main and cfg.progress),
+               desc="train", unit="step", file=sys.stderr)
+    rgb = cfg.policy.preset == "drone"
+    gen = torch.Generator()
+    t_log, n_log, loss_sum = 0.0, 0, 0.0  # seconds in training steps (not eval), steps, loss
+    model.train()
+    step = start
+    t_step = time.perf_counter()
+    for batch in loader:
+        # augmentation noise depends on (seed, step, rank) only: resumes redraw it exactly
+        gen.manual_seed(cfg.seed * 7_919 + step * 104_729 + rank)
+        obs = augment_images(batch["observation"], cfg.augment, gen, rgb=rgb).to(device)
+        pred = model(obs, batch["is_init"][..., 0].to(device))
+        loss = masked_mse(pred, batch["action"].to(device), loss_mask(batch, cfg.data.burn_in).to(device))
+        optimizer.zero_grad(set_to_none=True)
+        accelerator.backward(loss)
+        grad_norm = (accelerator.clip_grad_norm_(model.parameters(), o.grad_clip)
+                     if o.grad_clip > 0 else torch.tensor(math.nan))
+        optimizer.step()
+        scheduler.step()
+        step += 1
+        loss_sum += float(accelerator.reduce(loss.detach(), reduction="mean"))
+        n_log += 1
+        t_log += time.perf_counter() - t_step
+        bar.update(1)
+        if main and (step % cfg.log_every == 0 or step == cfg.steps):
+            rec = {"step": step, "loss": loss_sum / n_log, "lr": scheduler.get_last_lr()[0],
+                   "grad_norm": float(grad_norm), "samples_per_s": n_log * cfg.batch_size / t_log}
+            log({"kind": "train", **rec})
+            writer.add_scalar("losses/train_mse", rec["loss"], step)
+            writer.add_scalar("losses/grad_norm", rec["grad_norm"], step)
+            writer.add_scalar("charts/learning_rate", rec["lr"], step)
+            writer.add_scalar("charts/samples_per_s", rec["samples_per_s"], step)
+            bar.set_postfix(loss=f"{rec['loss']:.4f}", refresh=False)
+            t_log, n_log, loss_sum = 0.0, 0, 0.0
+        elif step % cfg.log_every == 0:
+            t_log, n_log, loss_sum = 0.0, 0, 0.0
+        is_eval = step == cfg.steps or (cfg.eval.every and step % cfg.eval.every == 0)
+        if is_eval:
+            save(step, evaluate_and_save(step))
+        elif step % cfg.save_every == 0:
+            save(step)
+        t_step = time.perf_counter()  # data loading counts, evaluation and saving do not
+    bar.close()
+    if start == cfg.steps and best is None:
+        save(step, evaluate_and_save(step))  # nothing left to train: still evaluate once
+
+    # --- final metrics ---
+    final: dict[str, Any] = {}
+    if main:
+        writer.close()
+        lines = [json.loads(ln) for ln in metrics_path.read_text().splitlines() if ln.strip()]
+        train_lines = [r for r in lines if r["kind"] == "train"]
+        wall = wall_before + time.perf_counter() - t_start
+        final = {
+            "steps": step,
+            "wall_s": wall,
+            "world_size": world,
+            "final_train_mse": train_lines[-1]["loss"] if train_lines else None,
+            "samples_per_s": (sum(r["samples_per_s"] for r in train_lines[-5:]) / len(train_lines[-5:])
+                              if train_lines else None),
+            "last_eval": next((r for r in reversed(lines) if r["kind"] == "eval"), None),
+            "best": best,
+            "best_checkpoint": (ckpt.read_pointer(run_dir, "best") or {}).get("path"),
+            "dataset_fingerprint": ckpt.dataset_fingerprint(cfg.data.root)["fingerprint"],
+        }
+        ckpt.atomic_write_text(run_dir / "final_metrics.json", json.dumps(final, indent=2))
+    accelerator.wait_for_everyone()
+    return final

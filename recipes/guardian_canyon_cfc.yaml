@@ -1,0 +1,51 @@
+# The guardian f_G: canyon conv backbone -> dense -> CfC, behaviour-cloned on the expert's
+# flights (recipes/record_canyon_expert.yaml, seeds 1000..1103, closed-loop augmentation on).
+#
+#   guardian-policy record recipes/record_canyon_expert.yaml --workers=2
+#   guardian-policy train recipes/guardian_canyon_cfc.yaml
+#   python -m guardian_policy.training.export runs/guardian_canyon_cfc canyon_cfc
+#
+# Budget, sized for this 2-core CPU: 800 steps x 32 windows x 32 frames (~0.8M frames,
+# ~5 min at ~100 windows/s with 1 thread on an idle CPU) + 4 closed-loop evaluations on 3 validation
+# seeds (5000..5002, disjoint from the test seeds 0..99). recipes/guardian_canyon_lstm.yaml
+# is this recipe with the LSTM head: same data, same budget.
+policy:
+  preset: canyon
+  image_shape: [3, 19, 33]
+  head: cfc
+  hidden_size: 32
+  cfc_mode: default
+  cfc_backbone_units: 64
+  cfc_backbone_layers: 1
+  fps: 20.0
+data:
+  root: data_local/canyon_expert
+  seq_len: 32
+  stride: 16
+  burn_in: 4
+  val_fraction: 0.1
+  split_seed: 0
+  num_workers: 0
+augment:
+  noise_std: 0.02
+optim:
+  lr: 0.001
+  weight_decay: 0.0001
+  warmup_steps: 50
+  min_lr_ratio: 0.05
+  grad_clip: 1.0
+eval:
+  every: 200
+  episodes: 3
+  first_seed: 5000
+  env_id: guardian_policy/CanyonRun-v0
+  env_kwargs: {mode: regular, aircraft: f16, control_rate: 20.0}
+  metric: reward
+  val_batches: 20
+output_dir: runs/guardian_canyon_cfc
+steps: 800
+batch_size: 32
+seed: 0
+log_every: 20
+save_every: 100
+num_threads: 1

@@ -1,0 +1,171 @@
+"""Behaviour-cloning trainer: a tiny run, resume after a kill, export, config errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from guardian_policy.data.loading import SequenceDataset
+from guardian_policy.policies import GuardianPolicy
+from guardian_policy.training.augment import augment_images
+from guardian_policy.training.config import AugmentConfig, EvalConfig
+from guardian_policy.training.export import export_pretrained
+from guardian_policy.training.loop import loss_mask, masked_mse, train, warmup_cosine
+from guardian_policy.training.sampling import StepBatchSampler, global_batch
+from guardian_policy.training.train import RecipeError, main, parse_config
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = str(REPO / "datasets" / "canyon_expert_small")
+# a small, fast run: T = 8 windows, hidden size 8, no closed-loop flights unless asked
+TINY = [
+    f"--data.root={SMALL}", "--data.seq_len=8", "--data.stride=8", "--data.burn_in=2",
+    "--policy.hidden_size=8", "--policy.cfc_backbone_units=16", "--batch_size=4",
+    "--optim.warmup_steps=2", "--optim.lr=0.003", "--log_every=1", "--progress=false",
+    "--eval.episodes=0", "--eval.val_batches=2", "--num_threads=1",
+]
+
+
+def losses(run_dir: Path) -> dict[int, float]:
+    lines = [json.loads(ln) for ln in (run_dir / "metrics.jsonl").read_text().splitlines() if ln]
+    return {r["step"]: r["loss"] for r in lines if r["kind"] == "train"}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("tiny") / "run"
+    cfg = parse_config([*TINY, "--steps=40", "--batch_size=8", "--optim.lr=0.01",
+                        "--save_every=20", "--eval.every=40",
+                        "--eval.episodes=1", "--eval.env_kwargs={max_steps: 15}",
+                        f"--output_dir={out}"])
+    train(cfg, command="pytest tiny run")
+    return out
+
+
+def test_tiny_run_lowers_loss_and_writes_a_loadable_checkpoint(tiny_run: Path) -> None:
+    assert sorted(losses(tiny_run)) == list(range(1, 41))
+    # the loss on fixed windows, before (the seed's initial weights) and after training
+    cfg = parse_config([str(tiny_run / "train_config.yaml")])
+    ds = SequenceDataset(SMALL, cfg.data.seq_len)
+    batch = torch.utils.data.default_collate([ds[i] for i in range(0, len(ds), 4)])
+    torch.manual_seed(cfg.seed)
+    before = GuardianPolicy(cfg.policy, write_saliency=False)
+    after = GuardianPolicy.from_pretrained(tiny_run / "checkpoints" / "step_000040",
+                                           write_saliency=False)
+    with torch.no_grad():
+        l0, l1 = (masked_mse(p.run(batch["observation"], None, batch["is_init"][..., 0])[0],
+                             batch["action"], loss_mask(batch, cfg.data.burn_in)).item()
+                  for p in (before, after))
+    assert l1 < 0.9 * l0, f"loss did not fall: {l0:.4f} before training, {l1:.4f} after"
+    for name in ("train_config.yaml", "dataset_fingerprint.json", "final_metrics.json", "run_info.json"):
+        assert (tiny_run / name).is_file(), name
+    assert any((tiny_run / "tb").iterdir())
+    fingerprint = json.loads((tiny_run / "dataset_fingerprint.json").read_text())
+    assert fingerprint["files"] and len(fingerprint["fingerprint"]) == 64
+    final = json.loads((tiny_run / "final_metrics.json").read_text())
+    assert final["steps"] == 40 and final["best"]["step"] == 40
+    assert {"reward", "crash_rate", "waypoint_fraction"} <= set(final["last_eval"])
+    best = tiny_run / "checkpoints" / json.loads((tiny_run / "checkpoints/best.json").read_text())["path"]
+    assert (best / "train_config.yaml").is_file()
+    policy = GuardianPolicy.from_pretrained(best)
+    action, _, saliency = policy.run(torch.rand(1, 3, 3, 19, 33))
+    assert action.shape == (1, 3, 2) and saliency.shape == (1, 3, 19, 33)
+
+
+def test_export_writes_a_shipped_policy_folder(tiny_run: Path, tmp_path: Path) -> None:
+    out = export_pretrained(tiny_run, "tiny_cfc", destination=tmp_path)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "config.json", "model.safetensors", "training_summary.json"]
+    summary = json.loads((out / "training_summary.json").read_text())
+    assert summary["commands"] == ["pytest tiny run"] and summary["steps"] == 40
+    assert summary["dataset"]["fingerprint"] and summary["wall_s"] > 0
+    assert summary["validation_closed_loop"]["step"] == 40
+    GuardianPolicy.from_pretrained(out)
+    with pytest.raises(ValueError, match="name"):
+        export_pretrained(tiny_run, "../evil", destination=tmp_path)
+
+
+def test_resume_after_kill_reproduces_the_loss_curve(tmp_path: Path) -> None:
+    common = [*TINY, "--steps=30", "--save_every=3", "--eval.every=0", "--eval.val_batches=1"]
+    unbroken, killed = tmp_path / "unbroken", tmp_path / "killed"
+    train(parse_config([*common, f"--output_dir={unbroken}"]))
+
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "guardian_policy.training.train", *common, f"--output_dir={killed}"]
+    proc = subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    last, deadline = killed / "checkpoints" / "last.json", time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if last.is_file() and json.loads(last.read_text())["step"] >= 9:
+            break
+        time.sleep(0.02)
+    was_running = proc.poll() is None
+    proc.send_signal(signal.SIGKILL)
+    _, err = proc.communicate(timeout=30)
+    assert was_running, f"the run ended before it could be killed: {err.decode()[-2000:]}"
+    stopped_at = json.loads(last.read_text())["step"]
+    assert 9 <= stopped_at < 30
+
+    assert main([*common, f"--output_dir={killed}", "--resume"]) == 0
+    a, b = losses(unbroken), losses(killed)
+    assert sorted(a) == sorted(b) == list(range(1, 31))
+    diff = max(abs(a[s] - b[s]) for s in a)
+    assert diff <= 1e-6, f"resumed curve differs by {diff} (killed after step {stopped_at})"
+
+
+def test_bad_recipe_field_names_it(tmp_path: Path, capsys) -> None:
+    recipe = tmp_path / "bad.yaml"
+    recipe.write_text("policy:\n  head: cfc\n  hiden_size: 8\nsteps: 3\n")
+    with pytest.raises(RecipeError, match="hiden_size"):
+        parse_config([str(recipe)])
+    assert main([str(recipe)]) == 2
+    assert "hiden_size" in capsys.readouterr().err
+    with pytest.raises(RecipeError, match="--optim.lrr"):
+        parse_config(["--optim.lrr=0.1"])
+    with pytest.raises(ValueError, match="data.burn_in"):
+        parse_config(["--data.seq_len=4", "--data.burn_in=4"])
+    with pytest.raises(ValueError, match="eval.first_seed"):
+        EvalConfig(first_seed=50)  # would overlap the held-out test seeds 0..99
+    with pytest.raises(FileNotFoundError, match="RECIPE"):
+        parse_config(["no_such_recipe.yaml"])
+
+
+def test_existing_run_needs_resume_or_overwrite(tiny_run: Path) -> None:
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(parse_config([*TINY, "--steps=1", f"--output_dir={tiny_run}"]))
+
+
+def test_recipes_parse() -> None:
+    for name in ("guardian_canyon_cfc", "guardian_canyon_lstm", "pilot_imitation_canyon"):
+        cfg = parse_config([str(REPO / "recipes" / f"{name}.yaml")])
+        assert cfg.eval.first_seed >= 100 and cfg.steps > 0
+    cfc, lstm = (parse_config([str(REPO / "recipes" / f"guardian_canyon_{h}.yaml")])
+                 for h in ("cfc", "lstm"))
+    assert (cfc.policy.head, lstm.policy.head) == ("cfc", "lstm")
+    assert (cfc.steps, cfc.batch_size, cfc.data) == (lstm.steps, lstm.batch_size, lstm.data)
+
+
+def test_pieces() -> None:
+    f = warmup_cosine(10, 110, 0.1)
+    assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
+    assert f(60) == pytest.approx(0.55) and f(110) == pytest.approx(0.1)
+    pred, target = torch.zeros(2, 3, 2), torch.ones(2, 3, 2)
+    target[:, 2] = 100.0  # padding frames must not count
+    mask = torch.tensor([[True, True, False], [True, True, False]])
+    assert masked_mse(pred, target, mask).item() == pytest.approx(1.0)
+    # two processes draw exactly the single process's batch between them
+    whole = global_batch(10, 4, seed=3, step=7)
+    shards = [next(iter(StepBatchSampler(10, 4, 3, 8, start_step=7, rank=r, world_size=2)))
+              for r in range(2)]
+    assert sorted(shards[0] + shards[1]) == sorted(whole)
+    obs = torch.rand(2, 3, 3, 5, 7)
+    cfg = AugmentConfig(noise_std=0.5, brightness=0.3, contrast=0.3, saturation=0.3)
+    a = augment_images(obs, cfg, torch.Generator().manual_seed(1), rgb=True)
+    b = augment_images(obs, cfg, torch.Generator().manual_seed(1), rgb=True)
+    assert torch.equal(a, b) and 0.0 <= a.min() and a.max() <= 1.0 and not torch.equal(a, obs)
