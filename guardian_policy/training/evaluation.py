@@ -20,16 +20,7 @@ from typing import Any
 
 import numpy as np
 
-
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a proportion ``k / n``."""
-    if n <= 0:
-        return (math.nan, math.nan)
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
+from guardian_policy.utils.stats import wilson_interval
 
 
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -56,26 +47,10 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def fly(pilot: Any, env: Any, seed: int) -> dict[str, Any]:
-    """One episode of ``pilot`` (``reset``, ``act(obs, info)``) in ``env`` from ``seed``."""
-    from guardian_policy.data.pilots import reset_pilot
+    """One episode of ``pilot`` in ``env`` from ``seed`` (see :func:`guardian_policy.pilots.flight.fly`)."""
+    from guardian_policy.pilots.flight import fly as fly_pilot
 
-    obs, info = env.reset(seed=int(seed))
-    reset_pilot(pilot, int(seed))
-    total, steps, term, trunc = 0.0, 0, False, False
-    while not (term or trunc):
-        action = np.asarray(pilot.act(obs, info), dtype=np.float32)
-        obs, reward, term, trunc, info = env.step(action)
-        total += float(reward)
-        steps += 1
-    return {
-        "seed": int(seed),
-        "reward": total,
-        "steps": steps,
-        "crash": bool(info.get("crash", False)),
-        "caught": int(info.get("waypoints_caught", 0)),
-        "total": int(info.get("waypoints_total", 0)),
-        "distance": float(info.get("distance", 0.0)),
-    }
+    return fly_pilot(pilot, env, seed)[0]
 
 
 def make_eval_env(env_id: str, env_kwargs: dict[str, Any] | None = None):

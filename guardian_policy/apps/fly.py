@@ -1,0 +1,80 @@
+"""Fly pilots in an environment and collect per-episode figures (used by the demo and tests).
+
+Episodes run in worker processes when ``workers > 1``: each episode depends only on its
+(pilot, seed), so the results do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import gymnasium as gym
+
+
+@dataclass
+class EpisodeResult:
+    """What one flight produced."""
+
+    pilot: str
+    seed: int
+    reward: float
+    steps: int
+    crash: bool
+    crash_cause: str
+    waypoints_caught: int
+    waypoints_total: int
+    distance: float
+    distracted_fraction: float
+
+
+def fly_episode(env_id: str, pilot_name: str, seed: int, env_kwargs: dict | None = None,
+                trace: bool = False) -> tuple[EpisodeResult, dict | None]:
+    """One flight of ``pilot_name`` on world ``seed``; with ``trace`` also per-step arrays."""
+    import guardian_policy.envs  # noqa: F401 (registers the envs in worker processes)
+    from guardian_policy.pilots import make_pilot
+    from guardian_policy.pilots.flight import fly
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    try:
+        record, log = fly(make_pilot(pilot_name, env), env, seed, trace=trace)
+    finally:
+        env.close()
+    result = EpisodeResult(pilot_name, record["seed"], record["reward"], record["steps"], record["crash"],
+                           record["crash_cause"], record["caught"], record["total"], record["distance"],
+                           record["distracted_fraction"])
+    return result, log
+
+
+def _job(args: tuple) -> dict:
+    return asdict(fly_episode(*args)[0])
+
+
+def fly_many(env_id: str, pilots: Sequence[str], seeds: Sequence[int], *, workers: int = 1,
+             env_kwargs: dict | None = None, progress: bool = True) -> list[EpisodeResult]:
+    """Every pilot on every seed; ``workers`` processes; a tqdm bar with crashes so far."""
+    from tqdm import tqdm
+
+    jobs = [(env_id, p, int(s), env_kwargs) for p in pilots for s in seeds]
+    results: list[EpisodeResult] = []
+    bar = tqdm(total=len(jobs), desc="flights", unit="ep", disable=not progress)
+    crashes = 0
+
+    def collect(row: dict) -> None:
+        nonlocal crashes
+        results.append(EpisodeResult(**row))
+        crashes += row["crash"]
+        bar.set_postfix(crashes=crashes)
+        bar.update()
+
+    if workers <= 1:
+        for job in jobs:
+            collect(_job(job))
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for row in pool.imap_unordered(_job, jobs):
+                collect(row)
+    bar.close()
+    order = {(p, int(s)): i for i, (_, p, s, _) in enumerate(jobs)}
+    return sorted(results, key=lambda r: order[(r.pilot, r.seed)])

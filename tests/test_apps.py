@@ -1,0 +1,62 @@
+"""The applications end to end: headless play with scripted keys, and the pilots' flights."""
+
+import numpy as np
+import pytest
+import torch
+
+from guardian_policy.apps.demo import markdown_table, summarize
+from guardian_policy.apps.fly import fly_episode, fly_many
+from guardian_policy.apps.play import play
+from guardian_policy.policies import GuardianConfig, GuardianPolicy
+from guardian_policy.utils.stats import wilson_interval
+
+ENV = "guardian_policy/CanyonRun-v0"
+SHORT = {"flight_distance": 600.0}
+
+
+@pytest.fixture(scope="module")
+def guardian_dir(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("guardian") / "g"
+    GuardianPolicy(GuardianConfig(observation_key="raycast")).save_pretrained(path)
+    return path
+
+
+def test_headless_play_with_scripted_keys(guardian_dir):
+    script = lambda k: {"right"} if k < 10 else ({"down"} if k < 20 else set())  # noqa: E731
+    summary = play("canyon", str(guardian_dir), gaze="none", seed=3, max_steps=30, chase=False,
+                   realtime=False, script=script, env_kwargs=SHORT)
+    assert summary["steps"] == 30 or summary["crash"]
+    # no valid gaze at all: after max_stale_s the guardian holds the stick
+    assert summary["intervention_rate"] > 0.5
+
+
+def test_play_rejects_bad_arguments(guardian_dir):
+    with pytest.raises(ValueError, match="env_name must be one of"):
+        play("moon", str(guardian_dir))
+    with pytest.raises(ValueError, match="gaze must be"):
+        play("canyon", str(guardian_dir), gaze="telepathy")
+
+
+def test_fly_many_is_independent_of_workers():
+    one = fly_many(ENV, ["noop", "expert"], [10_001, 10_002], workers=1, env_kwargs=SHORT, progress=False)
+    two = fly_many(ENV, ["noop", "expert"], [10_001, 10_002], workers=2, env_kwargs=SHORT, progress=False)
+    assert [r.__dict__ for r in one] == [r.__dict__ for r in two]
+    table = summarize(one)
+    assert set(table) == {"noop", "expert"}
+    assert "| noop |" in markdown_table(table)
+
+
+def test_trace_records_the_flight():
+    result, trace = fly_episode(ENV, "novice", 10_004, SHORT, trace=True)
+    assert trace["action"].shape == (result.steps, 2)
+    assert trace["gaze"].shape == (result.steps, 3)
+    assert np.isfinite(trace["position"]).all()
+
+
+@pytest.mark.parametrize("k,n", [(23, 50), (0, 10), (10, 10), (3, 100)])
+def test_wilson_interval_matches_scipy(k, n):
+    from scipy.stats import binomtest
+
+    ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    assert wilson_interval(k, n) == pytest.approx((ref.low, ref.high), abs=1e-6)
