@@ -1,9 +1,11 @@
 """Weighted centers, distances and gaze maps against brute force and closed forms."""
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -13,16 +15,20 @@ from guardian_policy.attention import attention_center, attention_distance, gaze
 @settings(max_examples=60, deadline=None)
 @given(arrays(np.float64, st.tuples(st.integers(1, 3), st.integers(1, 9), st.integers(1, 9)),
               elements=st.floats(0, 10)))
+@example(np.array([[[5e-324, 5e-324]]]))  # subnormal weights
+@example(np.array([[[1e308, 1e308], [1e308, 0.0]]]))  # sums that would overflow
 def test_center_equals_brute_force(maps):
+    """Against exact rational arithmetic on the same float weights (subnormals included)."""
     ours, valid = attention_center(torch.from_numpy(maps), return_valid=True)
     for b in range(maps.shape[0]):
         h, w = maps.shape[1:]
-        mass = maps[b].sum()
+        weights = [[Fraction(float(maps[b, i, j])) for j in range(w)] for i in range(h)]
+        mass = sum(sum(row) for row in weights)
         if mass == 0:
             assert not valid[b] and torch.isnan(ours[b]).all()
             continue
-        cx = sum(maps[b, i, j] * (j + 0.5) / w for i in range(h) for j in range(w)) / mass
-        cy = sum(maps[b, i, j] * (i + 0.5) / h for i in range(h) for j in range(w)) / mass
+        cx = float(sum(weights[i][j] * Fraction(2 * j + 1, 2 * w) for i in range(h) for j in range(w)) / mass)
+        cy = float(sum(weights[i][j] * Fraction(2 * i + 1, 2 * h) for i in range(h) for j in range(w)) / mass)
         assert valid[b]
         np.testing.assert_allclose(ours[b].numpy(), [cx, cy], rtol=1e-9, atol=1e-12)
         assert 0 < ours[b, 0] < 1 and 0 < ours[b, 1] < 1

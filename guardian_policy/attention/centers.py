@@ -6,13 +6,16 @@ pixel centers at ``(j + 0.5) / W`` and ``(i + 0.5) / H``.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from guardian_policy.utils.checks import check_tensor
 
 
+@functools.lru_cache(maxsize=64)
 def pixel_grid(height: int, width: int, *, device=None, dtype=torch.float32):
-    """Normalized pixel-center coordinates: ``(xs (W,), ys (H,))``."""
+    """Normalized pixel-center coordinates: ``(xs (W,), ys (H,))`` (cached: read-only)."""
     xs = (torch.arange(width, device=device, dtype=dtype) + 0.5) / width
     ys = (torch.arange(height, device=device, dtype=dtype) + 0.5) / height
     return xs, ys
@@ -44,6 +47,10 @@ def attention_center(
 def weighted_center(maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`attention_center` of (B, H, W) without checks: ``(centers (B, 2), valid (B,))``."""
     xs, ys = pixel_grid(maps.shape[-2], maps.shape[-1], device=maps.device, dtype=maps.dtype)
+    # the center does not change with the scale of the weights; dividing by the peak keeps
+    # subnormal or huge weights from underflowing or overflowing the sums
+    peak = maps.amax((-2, -1), keepdim=True)
+    maps = maps / torch.where(peak > 0, peak, torch.ones_like(peak))
     mass = maps.sum((-2, -1))  # (B,)
     valid = mass > 0
     safe = torch.where(valid, mass, torch.ones_like(mass))

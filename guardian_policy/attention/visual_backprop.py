@@ -95,11 +95,10 @@ def _minmax(mask: torch.Tensor) -> torch.Tensor:
     else all ones (uniform attention).
     """
     flat = mask.flatten(1)
-    lo = flat.min(1, keepdim=True).values
-    hi = flat.max(1, keepdim=True).values
+    lo, hi = torch.aminmax(flat, dim=1, keepdim=True)
     span = hi - lo
-    out = torch.where(span > 0, (flat - lo) / span.clamp_min(torch.finfo(flat.dtype).tiny),
-                      (hi > 0).to(flat.dtype).expand_as(flat))
+    out = (flat - lo) / span.clamp_min(torch.finfo(flat.dtype).tiny)
+    out = torch.where(span > 0, out, (hi > 0).to(flat.dtype))
     return out.view_as(mask)
 
 
