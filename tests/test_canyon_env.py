@@ -122,8 +122,36 @@ def test_truncates_at_flight_distance():
     assert info["distance"] >= 300.0 and not info["crash"]
 
 
-def test_check_env():
+def test_check_env(monkeypatch):
+    # gymnasium's determinism check compares step infos with np.allclose, which has
+    # NaN != NaN, and info["gaze_targets"] is NaN for points out of view or absent (the
+    # threat is NaN at the check's first step: no obstacle within max_range).
+    # Run every check unchanged, with NaN == NaN in that comparison.
+    from gymnasium.utils import env_checker
+
+    original = env_checker.data_equivalence
+
+    def nan_aware(a, b, exact=False):
+        if (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype
+                and a.shape == b.shape and a.dtype.kind == "f"):
+            if exact:
+                return bool(np.array_equal(a, b, equal_nan=True))
+            return bool(np.allclose(a, b, rtol=1e-5, atol=1e-5, equal_nan=True))
+        return original(a, b, exact)
+
+    monkeypatch.setattr(env_checker, "data_equivalence", nan_aware)
     check_env(CanyonRunEnv(**SHORT), skip_render_check=True)
+
+
+def test_infos_are_deterministic_nan_included():
+    a, b = CanyonRunEnv(**SHORT), CanyonRunEnv(**SHORT)
+    for env in (a, b):
+        env.reset(seed=123)
+    for _ in range(5):
+        ia = a.step(np.array([0.3, 0.1], dtype=np.float32))[4]
+        ib = b.step(np.array([0.3, 0.1], dtype=np.float32))[4]
+        for k, v in ia["gaze_targets"].items():
+            np.testing.assert_array_equal(v, ib["gaze_targets"][k])  # NaN == NaN here
 
 
 def test_render_rgb_array():
@@ -142,3 +170,29 @@ def test_c172_flies():
     for _ in range(50):
         obs, _, term, trunc, info = env.step(np.zeros(2, dtype=np.float32))
         assert not term
+
+
+def test_pilot_hooks_dt_fov_and_gaze_targets():
+    from guardian_policy.envs.canyon.expert import CanyonExpert
+    from guardian_policy.envs.canyon.raycast import project_to_image
+
+    env = CanyonRunEnv(control_rate=10.0, fov_deg=(100.0, 50.0), **SHORT)
+    assert env.dt == pytest.approx(0.1) and env.fov_deg == (100.0, 50.0)
+    assert gym.make(CANYON_RUN_ID, **SHORT).unwrapped.dt == pytest.approx(0.05)
+    expert = CanyonExpert(rate_hz=10.0)
+    expert.reset(seed=3)
+    obs, info = env.reset(seed=10_001)
+    seen = {k: 0 for k in ("waypoint", "threat", "path")}
+    for _ in range(60):
+        g = info["gaze_targets"]
+        assert set(g) == set(seen)
+        for k, xy in g.items():
+            assert xy.shape == (2,) and xy.dtype == np.float64
+            assert np.isnan(xy).all() or ((0 <= xy) & (xy <= 1)).all()
+            seen[k] += int(np.isfinite(xy).all())
+        want = project_to_image(info["next_waypoint"][None], info["position"],
+                                *info["attitude"], env.fov_deg, 19, 33)[0]
+        np.testing.assert_array_equal(g["waypoint"], want)
+        obs, _, term, trunc, info = env.step(expert.act(obs, info))
+        assert not term
+    assert seen["waypoint"] > 0 and seen["path"] > 0

@@ -13,6 +13,7 @@ from guardian_policy.envs.canyon.raycast import (
     RayCaster,
     body_ray_directions,
     body_to_world,
+    project_to_image,
 )
 
 
@@ -68,3 +69,35 @@ def test_nothing_in_range_reads_zero_and_obstacle_and_waypoint_masks():
     # A waypoint behind the aircraft is not drawn.
     img = caster.image(np.zeros(3), east, -wp, 10.0)
     assert img[1].sum() == 0
+
+
+@pytest.mark.parametrize("attitude", [(0.0, 0.0, math.pi / 2), (0.4, -0.15, 2.0),
+                                      (-1.1, 0.3, -0.7)])
+def test_point_on_a_ray_projects_to_that_pixel_center(attitude):
+    rows, cols, fov = 19, 33, (120.0, 60.0)
+    caster = RayCaster(rows, cols, *fov, max_range=5000.0)
+    # A closed box around the aircraft, so every ray hits something.
+    room = trimesh.creation.box((1500.0, 1300.0, 900.0))
+    room.invert()
+    caster.set_scene(EmbreeScene(room, None))
+    pos = np.array([20.0, -35.0, 10.0])
+    rot = body_to_world(*attitude)
+    dirs = caster.dirs_body @ rot.T
+    hit = caster.scene.cast(np.tile(pos, (len(dirs), 1)), dirs, 5000.0)
+    assert (hit["geomID"] >= 0).all()
+    pts = pos + hit["tfar"][:, None].astype(np.float64) * dirs
+    xy = project_to_image(pts, pos, *attitude, fov, rows, cols)
+    r, c = np.divmod(np.arange(rows * cols), cols)
+    np.testing.assert_allclose(xy[:, 0], (c + 0.5) / cols, atol=1e-5)
+    np.testing.assert_allclose(xy[:, 1], (r + 0.5) / rows, atol=1e-5)
+    # The few-points path (plain floats) agrees with the array path.
+    np.testing.assert_allclose(project_to_image(pts[[0, 300, 626]], pos, *attitude, fov,
+                                                rows, cols), xy[[0, 300, 626]], atol=1e-12)
+    # Passing the rotation gives the same; behind and outside the view read NaN.
+    np.testing.assert_array_equal(
+        project_to_image(pts, pos, *attitude, fov, rows, cols, rotation=rot), xy)
+    back = pos - 100.0 * rot[:, 0]
+    side = pos + 100.0 * rot[:, 1]  # 90 deg right: outside a 120 deg view
+    up = pos + 100.0 * (rot[:, 0] - 1.2 * rot[:, 2])  # 50 deg above the nose
+    assert np.isnan(project_to_image(np.stack([back, side, up]), pos, *attitude, fov,
+                                     rows, cols)).all()

@@ -48,7 +48,8 @@ def test_mujoco_offscreen_rendering_with_osmesa():
 
 
 def test_lerobot_dataset_imports_offline():
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: F401
     import os
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: F401
 
     assert os.environ.get("HF_HUB_OFFLINE") == "1"

@@ -207,3 +207,15 @@ def test_network_pilot_flies_a_guardian_policy_with_its_state():
     assert g.valid and 0 <= g.x <= 1
     pilot.reset()
     np.testing.assert_allclose(pilot.act(obs[0], {}), ref[0], atol=1e-5)
+
+
+def test_overload_raises_crash_rate_on_canyonrun():
+    """The most overloaded profile crashes more often than a proficient one on the same canyons."""
+    from guardian_policy.apps.fly import fly_many
+    from guardian_policy.apps.demo import summarize
+
+    results = fly_many("guardian_policy/CanyonRun-v0", ["novice_overloaded", "proficient"], range(200, 208),
+                       workers=2, env_kwargs={"flight_distance": 3000.0}, progress=False)
+    table = summarize(results)
+    assert table["novice_overloaded"]["crash_rate"] > table["proficient"]["crash_rate"]
+    assert table["novice_overloaded"]["distracted_fraction"] > table["proficient"]["distracted_fraction"]

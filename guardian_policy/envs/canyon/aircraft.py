@@ -3,7 +3,8 @@
 Two models that ship with the ``jsbsim`` package:
 
 - ``"f16"`` (default, 110 m/s): the F-16 model. Roll stick commands roll rate (full stick
-  60 deg/s, about what the model's ailerons give at this speed), pitch stick commands load
+  60 deg/s; measured, the model reaches a peak of about 36 deg/s at this speed, and much
+  less while pulling, at high alpha), pitch stick commands load
   factor on top of the one that holds the flight path (``cos(gamma) / cos(roll)``): full
   pull +4 g, full push -2 g. Hands off holds the bank angle and, nearly, the flight path;
   pulling in a bank tightens the turn. The stick goes through the model's FCS

@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 from guardian_policy.envs.canyon.aircraft import AIRCRAFT, Aircraft
 from guardian_policy.envs.canyon.mesh import obstacle_mesh, terrain_mesh
-from guardian_policy.envs.canyon.raycast import EmbreeScene, RayCaster
+from guardian_policy.envs.canyon.raycast import EmbreeScene, RayCaster, project_to_image
 from guardian_policy.envs.canyon.world import (
     MAX_BOXES_PER_OBSTACLE,
     MODES,
@@ -24,6 +24,8 @@ WAYPOINT_REWARD = 0.5
 STEP_REWARD = 0.0001
 CENTERLINE_AHEAD = 10  # points in info["centerline_ahead"]
 CENTERLINE_SPACING = 50.0  # m between them
+GAZE_PATH_S = 2.0  # info["gaze_targets"]["path"] looks this many seconds of flight ahead
+GAZE_KEYS = ("waypoint", "threat", "path")
 STATE_LIMIT = 10.0  # the state vector is clipped to [-10, 10]
 STATE_KEYS = ("airspeed", "height", "roll", "pitch", "heading_error", "lateral_offset",
               "flight_path_angle", "roll_rate", "pitch_rate")
@@ -57,7 +59,7 @@ class CanyonRunEnv(gym.Env):
 
     | index | action | -1 | +1 |
     |---|---|---|---|
-    | 0 | roll: roll-rate command (F-16: 60 deg/s at full stick) | roll left | roll right |
+    | 0 | roll: roll-rate command (F-16: 60 deg/s commanded at full stick; see Notes) | roll left | roll right |
     | 1 | pitch: load factor above the flight-path-holding one (F-16: -2 g .. +4 g) | push | pull |
 
     Hands off (0, 0) holds the bank angle and (nearly) the flight path. Out-of-range
@@ -141,6 +143,7 @@ class CanyonRunEnv(gym.Env):
     | ``crash`` | bool | the episode ended in a crash |
     | ``crash_cause`` | str | see Episode End, ``""`` when no crash |
     | ``world_seed`` | int | seed of the canyon |
+    | ``gaze_targets`` | dict of float64 (2,) | where a pilot would look, as normalized ``(x, y)`` coordinates of the ray image (origin top-left, x right, y down; ``x = (column + 0.5) / cols`` for the column whose azimuth the point has, likewise y with rows and elevation, see :func:`~guardian_policy.envs.canyon.raycast.project_to_image`), NaN where the point is behind the aircraft or outside the field of view: ``"waypoint"`` the next waypoint's center (NaN: none left); ``"threat"`` of the next obstacle, the center of its box nearest the flight path (the line along the velocity), NaN when farther than ``max_range`` or none; ``"path"`` the centerline point 2 s of flight (``2 x airspeed``) ahead along the canyon, at the aircraft's height above the floor |
 
     ## Arguments
 
@@ -180,9 +183,22 @@ class CanyonRunEnv(gym.Env):
       edge lies 4-14 m beside the straight line between the two waypoints. The default
       ``waypoint_radius`` (20 m) is a catch distance: the "stars" are large targets.
     - Stall / overspeed limits (true airspeed): F-16 65 / 280 m/s, C172 27 / 80 m/s.
+    - Measured F-16 handling at 110 m/s (slow for the type: about 5.5 deg of alpha in
+      level flight, about 22 deg when pulling one extra g): full roll stick reaches a
+      peak roll rate of about 36 deg/s (27 deg of bank after 1 s) hands-off in pitch;
+      while pulling +1 g the roll stalls near 25 deg of bank (ailerons lose authority at
+      high alpha and the pitch loop saturates the differential tail).
     - TorchRL's ``GymEnv`` renames the ``"state"`` observation to ``"observation"``
       (its convention for a state vector beside pixels); ``"raycast"`` keeps its name.
     - ``env.unwrapped.timing`` accumulates seconds spent in the FDM and the ray casting.
+    - For pilot models: ``env.unwrapped.dt`` is the control period (s) and
+      ``env.unwrapped.fov_deg`` the ray image's ``(horizontal, vertical)`` field of view
+      (degrees); :func:`~guardian_policy.envs.canyon.raycast.project_to_image` maps world
+      points into the ray image as ``info["gaze_targets"]`` does.
+    - ``info["gaze_targets"]`` holds NaN for points out of view. gymnasium's
+      ``check_env`` compares step infos with ``np.allclose`` (NaN != NaN), so its
+      determinism check fails on them although the env is deterministic; the test suite
+      runs ``check_env`` with a NaN-aware comparison.
     - Units are SI; angles in radians except the ``fov_deg`` argument.
     """
 
@@ -226,6 +242,7 @@ class CanyonRunEnv(gym.Env):
             raise ValueError(f"max_steps must be a positive integer. Got {max_steps}.")
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.aircraft.dt)}
         self.caster = RayCaster(rows, cols, fov_deg[0], fov_deg[1], max_range)
+        self._fov = (float(fov_deg[0]), float(fov_deg[1]))
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Dict({
             "raycast": spaces.Box(0.0, 1.0, (3, rows, cols), np.float32),
@@ -235,6 +252,16 @@ class CanyonRunEnv(gym.Env):
         self.timing = {"fdm": 0.0, "raycast": 0.0, "steps": 0, "reset": 0.0, "resets": 0}
         self.world: CanyonWorld | None = None
         self._renderer = None
+
+    @property
+    def dt(self) -> float:
+        """Control period (s): one :meth:`step` flies this long."""
+        return self.aircraft.dt
+
+    @property
+    def fov_deg(self) -> tuple[float, float]:
+        """``(horizontal, vertical)`` field of view of the ray image (degrees)."""
+        return self._fov
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -260,6 +287,8 @@ class CanyonRunEnv(gym.Env):
         self._seg = w.project(ac.position[0], ac.position[1], 0)[2]
         self._ob_first = 0
         self._ob_pos_cache: tuple[int, np.ndarray] = (-1, np.zeros(3))
+        self._ob_centers_cache: tuple[int, list[list[float]]] = (-1, [])
+        self._center_floor = np.concatenate([w.center, w.floor[:, None]], axis=1).tolist()
         self._canyon_state()
         self._s0 = self._s
         self._next_wp = 0
@@ -404,6 +433,7 @@ class CanyonRunEnv(gym.Env):
             ob_pos = self._ob_pos_cache[1].copy()
         else:
             kind, ob_dist, ob_pos = OBSTACLE_NONE, math.inf, zero3
+        gaze = self._gaze_targets(j, has_wp)
         return {
             "position": ac.position.copy(),
             "velocity": ac.velocity.copy(),
@@ -431,7 +461,46 @@ class CanyonRunEnv(gym.Env):
             "crash": bool(self._crash_cause),
             "crash_cause": self._crash_cause,
             "world_seed": self.world_seed,
+            "gaze_targets": gaze,
         }
+
+    def _gaze_targets(self, j: int, has_wp: bool) -> dict[str, np.ndarray]:
+        """``info["gaze_targets"]``: image coordinates of the next waypoint, the threat
+        (the box of obstacle ``j`` whose center is nearest the flight path, within
+        ``max_range``) and the centerline ``GAZE_PATH_S`` of flight ahead."""
+        ac, w = self.aircraft, self.world
+        pos = ac.position
+        nan3 = [math.nan] * 3
+        pts = [w.waypoints[self._next_wp].tolist() if has_wp else nan3, nan3, nan3]
+        if j < len(w.obstacles):
+            if self._ob_centers_cache[0] != j:
+                b = w.obstacles[j].boxes
+                self._ob_centers_cache = (j, [
+                    w.to_world(0.5 * (x[0] + x[1]), 0.5 * (x[2] + x[3]),
+                               0.5 * (x[4] + x[5])).tolist() for x in b])
+            # The box whose center is nearest the line along the velocity (plain floats:
+            # at most four boxes).
+            px, py, pz = pos.tolist()
+            vx, vy, vz = ac.velocity.tolist()
+            vn = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-9)
+            best, best_off, best_d2 = None, math.inf, math.inf
+            for c in self._ob_centers_cache[1]:
+                rx, ry, rz = c[0] - px, c[1] - py, c[2] - pz
+                d2 = rx * rx + ry * ry + rz * rz
+                along = max((rx * vx + ry * vy + rz * vz) / vn, 0.0)
+                off = d2 - along * along
+                if off < best_off:
+                    best, best_off, best_d2 = c, off, d2
+            if best is not None and best_d2 <= self.caster.max_range ** 2:
+                pts[1] = best
+        # The centerline point (e = 0) there, from plain-float copies of the samples
+        # (world.to_world's interpolation, without its numpy overhead).
+        i, f = w._index(min(self._s + GAZE_PATH_S * ac.airspeed, float(w.s[-1])))
+        (x0, y0, z0), (x1, y1, z1) = self._center_floor[i], self._center_floor[i + 1]
+        pts[2] = [x0 + f * (x1 - x0), y0 + f * (y1 - y0), z0 + f * (z1 - z0) + self._h]
+        xy = project_to_image(pts, pos, ac.roll, ac.pitch, ac.heading, self._fov,
+                              self.caster.rows, self.caster.cols, rotation=ac.rotation)
+        return {"waypoint": xy[0], "threat": xy[1], "path": xy[2]}
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:

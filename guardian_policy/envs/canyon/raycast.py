@@ -23,7 +23,8 @@ from embreex.mesh_construction import TriangleMesh
 from guardian_policy.envs.canyon.frames import body_to_world
 
 GEOM_TERRAIN, GEOM_OBSTACLE = 0, 1
-__all__ = ["EmbreeScene", "RayCaster", "body_ray_directions", "body_to_world", "ray_spheres"]
+__all__ = ["EmbreeScene", "RayCaster", "body_ray_directions", "body_to_world",
+           "project_to_image", "ray_spheres"]
 
 
 def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float
@@ -38,6 +39,61 @@ def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float
     d = np.stack([np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), -np.sin(el_g)],
                  axis=-1)
     return d.reshape(-1, 3)
+
+
+def project_to_image(points_world: np.ndarray, position: np.ndarray, roll: float,
+                     pitch: float, heading: float, fov_deg: tuple[float, float], rows: int,
+                     cols: int, rotation: np.ndarray | None = None) -> np.ndarray:
+    """Normalized image coordinates ``(n, 2)`` of world points in the ray image.
+
+    The inverse of :func:`body_ray_directions`: a point's body-frame azimuth and
+    elevation give a fractional column ``c`` and row ``r`` (column ``c`` looks along
+    the azimuth of ray column ``c``, likewise rows), and the result is
+    ``((c + 0.5) / cols, (r + 0.5) / rows)``: origin top-left, x right, y down, so a
+    point on the ray of pixel ``(r, c)`` lands on that pixel's center. Points behind
+    the aircraft (body x <= 0) or outside ``[0, 1]`` (more than half a ray spacing
+    beyond the outermost rays) read NaN.
+
+    Args:
+        points_world: ``(n, 3)`` world ENU points (m).
+        position: ``(3,)`` aircraft world position (m).
+        roll, pitch, heading: attitude (rad), as :func:`body_to_world` takes them.
+        fov_deg: ``(horizontal, vertical)`` field of view (degrees).
+        rows, cols: image size.
+        rotation: the body->world matrix of that attitude, when the caller has it.
+    """
+    rot = body_to_world(roll, pitch, heading) if rotation is None else rotation
+    fov_h, fov_v = math.radians(fov_deg[0]), math.radians(fov_deg[1])
+    # Ray spacing as np.linspace spaces them (one ray: at the first angle).
+    d_az = fov_h / (cols - 1) if cols > 1 else 1.0
+    d_el = fov_v / (rows - 1) if rows > 1 else 1.0
+    pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    if len(pts) <= 4:
+        # A few points (the env's gaze targets, every step): plain floats are cheaper
+        # than a dozen numpy calls.
+        out = np.full((len(pts), 2), np.nan)
+        px, py, pz = float(position[0]), float(position[1]), float(position[2])
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot.tolist()
+        for i, (x, y, z) in enumerate(pts.tolist()):
+            x, y, z = x - px, y - py, z - pz
+            bx, by, bz = (x * r00 + y * r10 + z * r20, x * r01 + y * r11 + z * r21,
+                          x * r02 + y * r12 + z * r22)
+            if not bx > 0.0:  # behind, or NaN
+                continue
+            u = ((math.atan2(by, bx) + 0.5 * fov_h) / d_az + 0.5) / cols
+            v = ((0.5 * fov_v - math.atan2(-bz, math.hypot(bx, by))) / d_el + 0.5) / rows
+            if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0:
+                out[i] = u, v
+        return out
+    b = (pts - position) @ rot
+    az = np.arctan2(b[:, 1], b[:, 0])
+    el = np.arctan2(-b[:, 2], np.hypot(b[:, 0], b[:, 1]))
+    out = np.empty((len(b), 2))
+    out[:, 0] = ((az + 0.5 * fov_h) / d_az + 0.5) / cols
+    out[:, 1] = ((0.5 * fov_v - el) / d_el + 0.5) / rows
+    bad = (b[:, 0] <= 0.0) | (out < 0.0).any(axis=1) | (out > 1.0).any(axis=1)
+    out[bad] = np.nan
+    return out
 
 
 class EmbreeScene:
