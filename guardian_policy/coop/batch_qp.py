@@ -21,7 +21,6 @@ import torch
 
 # ProxQP treats bounds at or beyond this magnitude as absent.
 PROXQP_INF = 1e20
-_KKT_REG = 1e-12
 
 
 @dataclass(frozen=True)
