@@ -58,8 +58,8 @@ profiles:
     distraction_rate_per_min: 1.2
     distraction_s: 1.2
     reorientation_s: 0.3
-  expert:
-    description: "expert pilot, rarely distracted"
+  veteran:
+    description: "veteran pilot, rarely distracted"
     reaction_delay_s: 0.15
     anticipation: 0.35
     gain: 1.0

@@ -7,6 +7,7 @@ import torch
 from guardian_policy.apps.demo import markdown_table, summarize
 from guardian_policy.apps.fly import fly_episode, fly_many
 from guardian_policy.apps.play import play
+from guardian_policy.pilots import load_profiles
 from guardian_policy.policies import GuardianConfig, GuardianPolicy
 from guardian_policy.utils.stats import wilson_interval
 
@@ -31,6 +32,17 @@ def test_headless_play_with_scripted_keys(guardian_dir):
     assert summary["intervention_rate"] > 0.5
 
 
+def test_headless_play_records_a_loadable_dataset(guardian_dir, tmp_path):
+    from guardian_policy.data.loading import load_frames
+
+    summary = play("canyon", str(guardian_dir), gaze="none", seed=4, max_steps=12, chase=False,
+                   realtime=False, script=lambda k: {"left"}, env_kwargs=SHORT, record=str(tmp_path / "flight"))
+    frames = load_frames(tmp_path / "flight")
+    actions = frames.columns["action"]
+    assert len(actions) == summary["steps"] == 12 and list(frames.episodes) == [0]
+    assert np.all(np.abs(actions) <= 1.0)
+
+
 def test_play_rejects_bad_arguments(guardian_dir):
     with pytest.raises(ValueError, match="env_name must be one of"):
         play("moon", str(guardian_dir))
@@ -52,6 +64,20 @@ def test_trace_records_the_flight():
     assert trace["action"].shape == (result.steps, 2)
     assert trace["gaze"].shape == (result.steps, 3)
     assert np.isfinite(trace["position"]).all()
+
+
+def test_demo_writes_table_and_plots(tmp_path):
+    import json
+
+    from guardian_policy.apps.demo import run_demo
+
+    report = run_demo(tmp_path, episodes=1, seed=10_005, workers=2)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert set(saved["table"]) == {"expert", *load_profiles()}
+    assert all(row["episodes"] == 1 for row in saved["table"].values())
+    for name in report["plots"]:
+        assert (tmp_path / name).stat().st_size > 1000
+    assert "| expert |" in (tmp_path / "results.md").read_text()
 
 
 @pytest.mark.parametrize("k,n", [(23, 50), (0, 10), (10, 10), (3, 100)])

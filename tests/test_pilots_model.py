@@ -180,7 +180,7 @@ def test_noop_and_sensor_limited():
 
     p = SensorLimitedPilot(Sees(), ["obstacle_distance", "obstacle_kind"])
     assert np.array_equal(p.act(None, {"obstacle_distance": 20.0, "obstacle_kind": 2}), [0.0, 0.0])
-    assert dataclasses.is_dataclass(load_profiles()["expert"])
+    assert dataclasses.is_dataclass(load_profiles()["veteran"])
 
 
 def test_network_pilot_flies_a_guardian_policy_with_its_state():
@@ -211,11 +211,18 @@ def test_network_pilot_flies_a_guardian_policy_with_its_state():
 
 def test_overload_raises_crash_rate_on_canyonrun():
     """The most overloaded profile crashes more often than a proficient one on the same canyons."""
-    from guardian_policy.apps.fly import fly_many
     from guardian_policy.apps.demo import summarize
+    from guardian_policy.apps.fly import fly_many
 
     results = fly_many("guardian_policy/CanyonRun-v0", ["novice_overloaded", "proficient"], range(200, 208),
                        workers=2, env_kwargs={"flight_distance": 3000.0}, progress=False)
     table = summarize(results)
     assert table["novice_overloaded"]["crash_rate"] > table["proficient"]["crash_rate"]
     assert table["novice_overloaded"]["distracted_fraction"] > table["proficient"]["distracted_fraction"]
+
+
+def test_profile_names_never_shadow_scripted_pilots():
+    from guardian_policy.pilots.registry import CLASSIC, pilot_names
+
+    names = pilot_names()
+    assert len(names) == len(set(names)) and not set(load_profiles()) & set(CLASSIC)

@@ -60,7 +60,9 @@ def _plots(out: Path, table: dict[str, dict], trace: dict, trace_pilot: str) -> 
 
     names = list(table)
     rates = [table[n]["crash_rate"] for n in names]
-    err = np.array([[r - table[n]["crash_ci"][0], table[n]["crash_ci"][1] - r] for n, r in zip(names, rates, strict=True)]).T
+    # rounding can put a Wilson bound a hair past the rate at 0% or 100%
+    err = np.array([[r - table[n]["crash_ci"][0], table[n]["crash_ci"][1] - r]
+                    for n, r in zip(names, rates, strict=True)]).T.clip(min=0.0)
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.bar(names, rates, yerr=err, capsize=4, color="#4c72b0")
     ax.set_ylabel("crash rate (Wilson 95% CI)")
@@ -133,17 +135,19 @@ def run_demo(out: str | Path = "outputs/demo", episodes: int | None = None, seed
     start = time.perf_counter()
     results = fly_many(ENV_ID, pilots, seeds, workers=workers)
     table = summarize(results)
-    trace_pilot = list(load_profiles())[0]
-    _, trace = fly_episode(ENV_ID, trace_pilot, seeds[0], trace=True)
-    plots = _plots(out, table, trace, trace_pilot)
-    elapsed = time.perf_counter() - start
     md = markdown_table(table)
     print(md)
-    print(f"\n{len(results)} flights in {elapsed:.0f} s; outputs in {out}")
     report = {"env": ENV_ID, "seeds": seeds, "pilots": pilots, "table": table,
-              "episodes": [r.__dict__ for r in results], "plots": plots, "seconds": elapsed}
+              "episodes": [r.__dict__ for r in results]}
+    # the figures are written before the plots, so a plotting failure loses nothing
     (out / "results.json").write_text(json.dumps(report, indent=2))
     (out / "results.md").write_text(
         "# CanyonRun: simulated pilots flying alone\n\n" + md
         + f"\n\nSeeds {seeds[0]}..{seeds[-1]} (held out from the expert's tuning seeds >= 10,000).\n")
+    trace_pilot = list(load_profiles())[0]
+    _, trace = fly_episode(ENV_ID, trace_pilot, seeds[0], trace=True)
+    report["plots"] = _plots(out, table, trace, trace_pilot)
+    report["seconds"] = time.perf_counter() - start
+    (out / "results.json").write_text(json.dumps(report, indent=2))
+    print(f"\n{len(results)} flights in {report['seconds']:.0f} s; outputs in {out}")
     return report

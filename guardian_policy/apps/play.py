@@ -111,7 +111,8 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
             sa = info["shared_autonomy"]
             if recorder is not None:
                 recorder.add_frame(prev_obs, sa["applied_action"], info, pilot_action=sa["pilot_action"],
-                                   gaze=pilot.gaze(steps * dt), intervention=sa["intervention"])
+                                   gaze=pilot.gaze(steps * dt), intervention=sa["intervention"],
+                                   reward=float(reward))
             total += float(reward)
             interventions += sa["intervention"] > 0.5
             steps += 1

@@ -58,9 +58,17 @@ def make_expert(env: Any, **kwargs: Any) -> Pilot:
         return expert_cls(**kwargs)
 
 
+def _profiles() -> dict:
+    profiles = load_profiles()
+    clash = sorted(set(profiles) & set(CLASSIC))
+    if clash:
+        raise ValueError(f"pilot profiles must not reuse the names of scripted pilots {CLASSIC}. Got {clash}.")
+    return profiles
+
+
 def pilot_names() -> list[str]:
     """Every name :func:`make_pilot` accepts."""
-    return [*CLASSIC, *load_profiles()]
+    return [*CLASSIC, *_profiles()]
 
 
 def make_pilot(name: str, env: Any, **kwargs: Any) -> Pilot:
@@ -69,7 +77,7 @@ def make_pilot(name: str, env: Any, **kwargs: Any) -> Pilot:
     Raises:
         ValueError: ``name`` is not a known pilot (the message lists them).
     """
-    profiles = load_profiles()
+    profiles = _profiles()
     if name not in CLASSIC and name not in profiles:
         raise ValueError(f"pilot must be one of {[*CLASSIC, *profiles]}. Got {name!r}.")
     if name == "noop":
