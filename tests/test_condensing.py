@@ -47,5 +47,25 @@ def test_bad_arguments_and_hooks():
         prediction_matrices(torch.eye(2), torch.ones(2, 1), torch.ones(1, 2), 0)
     with pytest.raises(ValueError, match="dt"):
         double_integrator(0.0)
-    with pytest.raises(NotImplementedError, match="CanyonRun"):
-        fixed_wing_model(0.05)
+    with pytest.raises(ValueError, match="dt must be 0.05"):
+        fixed_wing_model(0.1)
+
+
+def test_identified_fixed_wing_model_predicts_a_fresh_flight():
+    """The shipped model against JSBSim on a flight it was not fitted on."""
+    from guardian_policy.coop import CooperativeQP
+    from guardian_policy.coop.identify_fixed_wing import FIRST_SEED, log_transitions, validate
+
+    model = fixed_wing_model(0.05)
+    assert model.A.shape == (4, 4) and model.B.shape == (4, 2) and model.C.shape == (2, 4)
+    fresh = log_transitions([FIRST_SEED + 99], env_kwargs={"flight_distance": 1500.0})
+    report = validate(model, fresh["episodes"])
+    assert min(report["one_step_r2"].values()) > 0.9
+    assert report["rmse_over_10_steps"]["height_m"] < 5.0
+    # and the QP built on it keeps the predicted bank and height inside their bounds
+    qp = CooperativeQP.from_model(model, 10, Q_h=torch.ones(2), Q_G=torch.ones(2),
+                                  u_min=-torch.ones(2), u_max=torch.ones(2),
+                                  y_min=torch.tensor([-1.0, 20.0]), y_max=torch.tensor([1.0, 200.0]))
+    x0 = torch.as_tensor(fresh["x"][:1])
+    out = qp(torch.tensor([[1.0, -1.0]]), torch.zeros(1, 2), torch.zeros(1), x0.double(), return_status=True)
+    assert torch.isfinite(out.action).all() and float(out.status.output_violation[0]) < 1e-6

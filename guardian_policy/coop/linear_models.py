@@ -11,13 +11,12 @@ constructor             state / input / output                 source
                                                                  recorded transitions
 ======================  =====================================  ===========================
 
-Hooks for the paper's two environments (they do not exist in the package yet, so no
-numbers are given here; inventing "identified" matrices would only hide that):
+``fixed_wing_model`` (CanyonRun, JSBSim): roll/pitch stick to bank, roll rate, height and
+climb rate, identified by :mod:`~guardian_policy.coop.identify_fixed_wing` with the
+procedure below. ``quadrotor_velocity_model`` (ForestTarget, RotorPy) stays a hook until
+that environment exists: inventing "identified" matrices would only hide that.
 
-- ``fixed_wing_model`` (CanyonRun, JSBSim): roll/pitch commands to bank angle and altitude.
-- ``quadrotor_velocity_model`` (ForestTarget, RotorPy): velocity commands to position.
-
-Identification procedure for those hooks (to be run once the environments exist):
+Identification procedure:
 
 1. Fly the environment with the scripted baseline plus a persistently exciting input
    (for example a pseudo-random binary sequence of +-20 % of the input range on each
@@ -148,19 +147,27 @@ def fit_linear_model(x: torch.Tensor, u: torch.Tensor, x_next: torch.Tensor, y: 
                        dt=dt)
 
 
-def fixed_wing_model(dt: float) -> LinearModel:
-    """Hook: fixed-wing roll/pitch commands to bank angle and altitude (CanyonRun).
+def fixed_wing_model(dt: float = 0.05) -> LinearModel:
+    """Fixed-wing stick (roll, pitch) to (bank, roll rate, height, climb rate), CanyonRun F-16.
 
-    Not available until the CanyonRun environment exists; identify it with the procedure in
-    this module's docstring (``fit_linear_model`` on logged JSBSim transitions).
+    Identified from JSBSim flights by :mod:`~guardian_policy.coop.identify_fixed_wing`
+    (its JSON, ``guardian_policy/coop/models/fixed_wing_f16.json``, records the seeds and the
+    held-out prediction errors). ``C`` picks ``y = (bank, height)``, the outputs the QP keeps
+    inside the canyon's safe set.
 
     Raises:
-        NotImplementedError: always, for now.
+        ValueError: ``dt`` differs from the control period the model was identified at.
     """
-    raise NotImplementedError(
-        "fixed_wing_model needs the CanyonRun environment to identify it from; see "
-        "guardian_policy.coop.linear_models for the procedure (fit_linear_model)."
-    )
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent / "models" / "fixed_wing_f16.json"
+    data = json.loads(path.read_text())
+    if abs(float(dt) - float(data["dt"])) > 1e-9:
+        raise ValueError(f"dt must be {data['dt']} s, the period the model was identified at. Got {dt}. "
+                         "Identify another with python -m guardian_policy.coop.identify_fixed_wing.")
+    t = {k: torch.tensor(data[k], dtype=torch.float64) for k in ("A", "B", "C")}
+    return LinearModel(A=t["A"], B=t["B"], C=t["C"], dt=float(data["dt"]))
 
 
 def quadrotor_velocity_model(dt: float) -> LinearModel:
