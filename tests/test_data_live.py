@@ -13,18 +13,6 @@ from guardian_policy.data.metadata import read_episode_meta
 from guardian_policy.data.toy import TOY_ID
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _private_hf_cache(tmp_path_factory):
-    # LeRobot loads parquet through datasets.Dataset.from_parquet, which copies every
-    # dataset it opens into the HF cache; keep the tests' copies out of ~/.cache.
-    import datasets.config
-
-    old = datasets.config.HF_DATASETS_CACHE
-    datasets.config.HF_DATASETS_CACHE = tmp_path_factory.mktemp("hf_cache")
-    yield
-    datasets.config.HF_DATASETS_CACHE = old
-
-
 def _session(root, seed, steps):
     env = gym.make(TOY_ID, max_steps=50)
     rec = FlightRecorder(root, env, fps=20, pilot_name="human", image_key="camera")

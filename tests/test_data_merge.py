@@ -12,19 +12,6 @@ from guardian_policy.data.parallel import split_seeds
 from guardian_policy.data.recorder import record_to
 from guardian_policy.data.toy import toy_record_config
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _private_hf_cache(tmp_path_factory):
-    # LeRobot loads parquet through datasets.Dataset.from_parquet, which copies every
-    # dataset it opens into the HF cache; keep the tests' copies out of ~/.cache.
-    import datasets.config
-
-    old = datasets.config.HF_DATASETS_CACHE
-    datasets.config.HF_DATASETS_CACHE = tmp_path_factory.mktemp("hf_cache")
-    yield
-    datasets.config.HF_DATASETS_CACHE = old
-
-
 COLS = [
     "observation.camera",
     "observation.images.camera",
