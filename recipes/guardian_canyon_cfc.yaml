@@ -1,5 +1,5 @@
 # The guardian f_G: canyon conv backbone -> dense -> CfC, behaviour-cloned on the expert's
-# flights (recipes/record_canyon_expert.yaml, seeds 1000..1103, closed-loop augmentation on).
+# flights (recipes/record_canyon_expert.yaml, seeds 1000..1087, closed-loop augmentation on).
 #
 #   guardian-policy record recipes/record_canyon_expert.yaml --workers=2
 #   guardian-policy train recipes/guardian_canyon_cfc.yaml

@@ -1,5 +1,5 @@
 # The guardian's training data: about two hours of the scripted expert flying CanyonRun,
-# as in the paper (104 episodes x ~70 s; an F-16 episode is 9 km at 130 m/s, 20 Hz).
+# as in the paper (88 episodes x ~82 s; an F-16 episode is 9 km at 110 m/s, 20 Hz).
 #
 #   guardian-policy record recipes/record_canyon_expert.yaml --workers=2
 #
@@ -36,6 +36,6 @@ augment:
   min_steps: 3
   max_steps: 8
   magnitude: 0.3
-episodes: 104
-seed: 1000                # seeds 1000..1103: disjoint from the expert's tuning (>= 10000) and evaluation (0..99) seeds
+episodes: 88
+seed: 1000                # seeds 1000..1087: disjoint from the expert's tuning (>= 10000) and evaluation (0..99) seeds
 workers: 1

@@ -28,5 +28,5 @@ dataset:
 augment:
   enabled: false          # f_R imitates the pilot as it flies, perturbations would not be its own
 episodes: 50
-seed: 2000                # disjoint from the expert recipe (1000..1103), the expert's tuning (>= 10000) and evaluation (0..99) seeds
+seed: 2000                # disjoint from the expert recipe (1000..1087), the expert's tuning (>= 10000) and evaluation (0..99) seeds
 workers: 1

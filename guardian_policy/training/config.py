@@ -8,7 +8,7 @@ Seeds used by training and evaluation (all disjoint):
 seeds              used for
 =================  ==============================================================
 0 .. 99            held-out test seeds (the model card's figures); never trained on
-1000 .. 1103       expert demonstrations (``recipes/record_canyon_expert.yaml``)
+1000 .. 1087       expert demonstrations (``recipes/record_canyon_expert.yaml``)
 2000 .. 2049       pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
 5000 .. 5099       closed-loop validation during training (``eval.first_seed``)
 >= 10000           the expert's own tuning seeds
