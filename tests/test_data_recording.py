@@ -196,7 +196,10 @@ def test_recipes_parse():
 
     expert = parse_config([str(REPO / "recipes" / "record_canyon_expert.yaml")])
     assert expert.env.id == "guardian_policy/CanyonRun-v0" and expert.pilot.name == "expert"
-    hours = expert.episodes * 9000 / 130 / 3600  # F-16 episode: 9 km at 130 m/s
+    from guardian_policy.envs.canyon.aircraft import AIRCRAFT
+
+    # an F-16 episode flies the default 9 km at the model's cruise speed
+    hours = expert.episodes * 9000 / AIRCRAFT["f16"].cruise_speed / 3600
     assert 1.9 < hours < 2.2
     pilot = parse_config([str(REPO / "recipes" / "record_canyon_pilot.yaml")])
     assert pilot.pilot.name == "profile" and pilot.pilot.profile
