@@ -45,3 +45,14 @@ def test_world_is_a_function_of_the_seed(mode):
         assert 0.4 * d - 1e-9 <= h <= 0.8 * d + 1e-9
         assert abs(e) < a.half_width_at(s, h)
         assert a.collision(s, e, h, 1.0) in ("", "obstacle")
+
+
+def test_evaluate_expert_summarizes_its_flights():
+    from guardian_policy.envs.canyon.evaluate_expert import evaluate
+
+    res = evaluate(episodes=2, first_seed=10_000, progress=False, flight_distance=1500.0)
+    rows = res["per_episode"]
+    assert [r["seed"] for r in rows] == [10_000, 10_001]
+    assert res["crash_rate"] == sum(r["crash"] for r in rows) / 2
+    assert res["waypoint_fraction"] == sum(r["caught"] for r in rows) / sum(r["total"] for r in rows)
+    assert res["mean_reward"] == sum(r["reward"] for r in rows) / 2

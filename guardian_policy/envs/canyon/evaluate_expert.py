@@ -26,12 +26,13 @@ def evaluate(episodes: int = 100, mode: str = "regular", first_seed: int = 0,
     Returns:
         dict with ``crash_rate``, ``waypoint_fraction``, ``mean_reward``, ``std_reward``,
         ``mean_steps``, ``crash_causes`` (cause -> count), ``episodes`` and per-episode
-        ``per_episode`` records (seed, reward, steps, caught, total, crash_cause).
+        ``per_episode`` records (:func:`guardian_policy.pilots.flight.fly`'s).
     """
     from tqdm import tqdm
 
     from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
     from guardian_policy.envs.canyon.expert import CanyonExpert
+    from guardian_policy.pilots.flight import fly
 
     if episodes < 1:
         raise ValueError(f"episodes must be a positive integer. Got {episodes}.")
@@ -42,19 +43,9 @@ def evaluate(episodes: int = 100, mode: str = "regular", first_seed: int = 0,
     bar = tqdm(range(first_seed, first_seed + episodes), disable=not progress,
                desc=f"expert {mode}", unit="ep")
     for seed in bar:
-        obs, info = env.reset(seed=seed)
-        expert.reset()
-        total, steps = 0.0, 0
-        while True:
-            obs, r, term, trunc, info = env.step(expert.act(obs, info))
-            total += r
-            steps += 1
-            if term or trunc:
-                break
-        records.append({"seed": seed, "reward": total, "steps": steps,
-                        "caught": info["waypoints_caught"], "total": info["waypoints_total"],
-                        "crash_cause": info["crash_cause"], "distance": info["distance"]})
-        n_crash = sum(bool(x["crash_cause"]) for x in records)
+        record, _ = fly(expert, env, seed)
+        records.append(record)
+        n_crash = sum(x["crash"] for x in records)
         bar.set_postfix(crash=f"{n_crash}/{len(records)}")
     env.close()
     rewards = np.array([x["reward"] for x in records])
@@ -64,7 +55,7 @@ def evaluate(episodes: int = 100, mode: str = "regular", first_seed: int = 0,
     return {
         "mode": mode, "aircraft": aircraft, "episodes": episodes,
         "seeds": [first_seed, first_seed + episodes - 1],
-        "crash_rate": sum(bool(x["crash_cause"]) for x in records) / episodes,
+        "crash_rate": sum(x["crash"] for x in records) / episodes,
         "waypoint_fraction": caught / max(total, 1),
         "mean_reward": float(rewards.mean()), "std_reward": float(rewards.std()),
         "mean_steps": float(np.mean([x["steps"] for x in records])),
