@@ -9,13 +9,12 @@ pilots package (issue 5) adds its simulated profiles and live pilots with
 ==========  ======================================================================
 name        pilot
 ==========  ======================================================================
-``expert``  :class:`guardian_policy.envs.canyon.expert.CanyonExpert` (privileged)
 ``profile`` a simulated pilot profile from ``guardian_policy.pilots`` (``profile=``)
 ``toy``     :class:`guardian_policy.data.toy.ToyPilot` (tests, benchmark)
 ==========  ======================================================================
 
-Any other name is passed to ``guardian_policy.pilots.make_pilot`` when that package
-knows it (``guardian_policy.pilots.pilot_names()``).
+Any other name (``expert``, ``noisy``, a profile name, ...) is passed to
+``guardian_policy.pilots.make_pilot``, the one place that builds pilots for an env.
 """
 
 from __future__ import annotations
@@ -55,26 +54,6 @@ def register_pilot(name: str, factory: PilotFactory, *, overwrite: bool = False)
     PILOTS[name] = factory
 
 
-def _call(cls: Callable, env: gym.Env, kwargs: dict) -> Pilot:
-    # Pilots differ in what they take (the env, its unwrapped core, nothing); pass the env
-    # only to constructors that name it.
-    params = inspect.signature(cls).parameters
-    if "env" in params:
-        return cls(env=env.unwrapped, **kwargs)
-    return cls(**kwargs)
-
-
-def _canyon_expert(env: gym.Env, profile: str | None = None, **kwargs: Any) -> Pilot:
-    try:
-        module = importlib.import_module("guardian_policy.envs.canyon.expert")
-    except ImportError as err:
-        raise ValueError(
-            "pilot 'expert' needs guardian_policy.envs.canyon.expert (the CanyonRun expert), "
-            f"which cannot be imported: {err}"
-        ) from err
-    return _call(module.CanyonExpert, env, kwargs)
-
-
 def _pilots_package(what: str):
     try:
         return importlib.import_module("guardian_policy.pilots")
@@ -106,7 +85,6 @@ def _toy(env: gym.Env, profile: str | None = None, **kwargs: Any) -> Pilot:
     return ToyPilot(**kwargs)
 
 
-register_pilot("expert", _canyon_expert)
 register_pilot("toy", _toy)
 register_pilot("profile", _profile)
 
