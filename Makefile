@@ -1,5 +1,5 @@
 # The two commands of the README:
-#   make demo   runs the main job (creates or reuses $(VENV))
+#   make demo   runs the main job, the paper experiment (creates or reuses $(VENV))
 #   make test   runs the test suite (creates or reuses $(VENV))
 # VENV may point at an existing environment so that nothing is installed twice.
 
@@ -7,7 +7,8 @@ VENV ?= .venv
 PYTHON ?= python3.11
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.guardian-policy-installed
-OUT ?= outputs/demo
+OUT ?= outputs/experiment
+WORKERS ?= 2
 export HF_HUB_OFFLINE := 1
 export MUJOCO_GL := osmesa
 export PYOPENGL_PLATFORM := osmesa
@@ -33,7 +34,7 @@ $(STAMP): pyproject.toml | $(PY)
 install: sysdeps $(STAMP)
 
 demo: install
-	$(VENV)/bin/guardian-policy demo --out $(OUT)
+	$(VENV)/bin/guardian-policy experiment recipes/experiment_canyon.yaml --out=$(OUT) --workers=$(WORKERS)
 
 test: install
 	$(PY) -m pytest -q

@@ -3,7 +3,9 @@
     guardian-policy bench {attention,qp,env,data,train,all}  benchmarks, figures side by side
     guardian-policy record RECIPE [--a.b=value ...]          record flights into a LeRobot dataset
     guardian-policy train RECIPE [--a.b=value ...] [--resume] behaviour cloning
-    guardian-policy demo [--out DIR]                         the main job (see README)
+    guardian-policy experiment RECIPE [--out=DIR] [--workers=N] the paper's experiment (main job)
+    guardian-policy experiment-merge DIR... --out DIR        join runs split by seed range
+    guardian-policy demo [--out DIR]                         the pilots flying alone
     guardian-policy play canyon --guardian PATH              fly yourself with the guardian
 
 Each subcommand's own ``--help`` lists its options and their defaults.
@@ -34,6 +36,9 @@ BENCHMARKS = {
 PASSTHROUGH = {
     "record": ("guardian_policy.data.record", "record flights into a LeRobot dataset (RECIPE [--a.b=value])"),
     "train": ("guardian_policy.training.train", "behaviour-clone a policy (RECIPE [--a.b=value] [--resume])"),
+    "experiment": ("guardian_policy.experiment.run",
+                   "the paper's simulation experiment, the main job (RECIPE [--out=DIR] [--workers=N])"),
+    "experiment-merge": ("guardian_policy.experiment.merge", "merge experiment runs (DIR... --out DIR)"),
 }
 
 
@@ -87,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (_, text) in PASSTHROUGH.items():
         sub.add_parser(name, help=text)  # listed in --help; main() hands them their arguments
 
-    demo = sub.add_parser("demo", help="the main job (see README)")
+    demo = sub.add_parser("demo", help="the simulated pilots and the expert flying alone")
     demo.add_argument("--out", default="outputs/demo", help="output folder (default outputs/demo)")
     demo.add_argument("--episodes", type=int, default=None, help="episodes per pilot (default 20)")
     demo.add_argument("--seed", type=int, default=None, help="first evaluation seed (default 0)")

@@ -18,6 +18,9 @@ policy:
   cfc_backbone_units: 64
   cfc_backbone_layers: 1
   fps: 20.0
+  # the aircraft's instruments (air data and attitude), never its place in the canyon:
+  # airspeed, roll, pitch, flight_path_angle, roll_rate, pitch_rate of the env state vector
+  state_indices: [0, 2, 3, 6, 7, 8]
 data:
   root: data_local/canyon_expert
   seq_len: 32
@@ -35,17 +38,17 @@ optim:
   min_lr_ratio: 0.05
   grad_clip: 1.0
 eval:
-  every: 200
-  episodes: 3
+  every: 500
+  episodes: 5
   first_seed: 5000
   env_id: guardian_policy/CanyonRun-v0
   env_kwargs: {mode: regular, aircraft: f16, control_rate: 20.0}
   metric: reward
   val_batches: 20
 output_dir: runs/guardian_canyon_lstm
-steps: 800
+steps: 3000
 batch_size: 32
 seed: 0
 log_every: 20
-save_every: 100
+save_every: 250
 num_threads: 1

@@ -6,6 +6,7 @@ import pickle
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.modules import set_recurrent_mode
 
 from guardian_policy.policies import GuardianConfig, GuardianPolicy
 
@@ -102,3 +103,42 @@ def test_unbatched_observation_works():
     policy = GuardianPolicy(GuardianConfig())
     out = policy(TensorDict({"observation": torch.rand(3, 19, 33)}, []))
     assert out["action"].shape == (2,) and out["saliency"].shape == (19, 33)
+
+
+def test_state_entries_reach_the_head_and_recurrent_mode_matches_sequential():
+    """With ``state_indices`` the chosen instrument entries change the action, the others do
+    not, and a sequence run step by step equals the recurrent-mode unroll."""
+    torch.manual_seed(0)
+    policy = GuardianPolicy(GuardianConfig(state_indices=[0, 2]), write_saliency=False).eval()
+    obs = torch.rand(2, 5, 3, 19, 33)
+    vec = torch.randn(2, 5, 9)
+    with torch.no_grad(), set_recurrent_mode(True):
+        seq = policy(TensorDict({"observation": obs, "state": vec}, [2, 5]))["action"]
+    with torch.no_grad():
+        steps, state = [], None
+        for t in range(5):
+            td = TensorDict({"observation": obs[:, t], "state": vec[:, t]}, [2])
+            if state is not None:
+                td["recurrent_state"] = state
+            policy(td)
+            steps.append(td["action"])
+            state = td["next", "recurrent_state"]
+        torch.testing.assert_close(torch.stack(steps, 1), seq, atol=1e-5, rtol=1e-5)
+        unused = vec.clone()
+        unused[..., 1] += 5.0  # index 1 is not read
+        used = vec.clone()
+        used[..., 2] += 5.0
+        a = policy.run(obs, proprio=vec)[0]
+        torch.testing.assert_close(policy.run(obs, proprio=unused)[0], a)
+        assert not torch.allclose(policy.run(obs, proprio=used)[0], a)
+
+
+@pytest.mark.parametrize("vec, match", [(None, "state"), (torch.zeros(1, 2), "more than 2"),
+                                        (torch.full((1, 9), float("nan")), "finite")])
+def test_missing_or_bad_state_vector_is_a_clear_error(vec, match):
+    policy = GuardianPolicy(GuardianConfig(state_indices=[0, 2]))
+    td = TensorDict({"observation": torch.rand(1, 3, 19, 33)}, [1])
+    if vec is not None:
+        td["state"] = vec
+    with pytest.raises((KeyError, ValueError), match=match):
+        policy(td)

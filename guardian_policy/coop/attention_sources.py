@@ -72,6 +72,8 @@ class SaliencyAttention(TensorDictModuleBase):
         self.f_R = f_R
         self.observation_key = observation_key or f_R.config.observation_key
         self.in_keys = [self.observation_key, PILOT_STATE_KEY, IS_INIT_KEY]
+        if f_R.config.state_indices:
+            self.in_keys.append(f_R.config.state_key)
         self.out_keys = [PILOT_CENTER_KEY, PILOT_VALID_KEY, PILOT_SALIENCY_KEY, ("next", PILOT_STATE_KEY)]
 
     def make_tensordict_primer(self):
@@ -83,7 +85,10 @@ class SaliencyAttention(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         sub = TensorDict({self.f_R.config.observation_key: tensordict.get(self.observation_key)},
                          tensordict.batch_size)
-        for src, dst in ((PILOT_STATE_KEY, STATE_KEY), (IS_INIT_KEY, IS_INIT_KEY)):
+        pairs = [(PILOT_STATE_KEY, STATE_KEY), (IS_INIT_KEY, IS_INIT_KEY)]
+        if self.f_R.config.state_indices:
+            pairs.append((self.f_R.config.state_key, self.f_R.config.state_key))
+        for src, dst in pairs:
             value = tensordict.get(src, None)
             if value is not None:
                 sub.set(dst, value)

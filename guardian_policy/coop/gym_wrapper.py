@@ -117,6 +117,8 @@ class SharedAutonomyWrapper(gym.Wrapper):
         td = self._td
         td.set(self.policy.guardian.config.observation_key,
                torch.as_tensor(np.asarray(self._obs[self.observation_key]), dtype=torch.float32)[None])
+        if "state" in self._obs:  # the env's instruments, for policies that read them
+            td.set("state", torch.as_tensor(np.asarray(self._obs["state"]), dtype=torch.float32)[None])
         td.set(PILOT_ACTION_KEY, u_R)
         td.set(PILOT_GAZE_KEY, self._gaze())
         if self.qp_state is not None:

@@ -63,10 +63,14 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
             ``"pilot_attention_center"`` and ``"pilot_attention_valid"``).
         switch: the :class:`InterventionSwitch` (holds per-entry state across steps).
         qp: the :class:`CooperativeQP`.
+        gate: a baseline gate (:mod:`guardian_policy.coop.gates`: ``step(observation (B, C, H,
+            W), state (B, S) or None) -> I (B,)``, ``reset(mask)``) that decides ``I`` instead of
+            the attention switch; the switch still runs, so ``"attention_distance"`` is logged.
+            None: the paper's attention-gated intervention.
     """
 
     def __init__(self, guardian: GuardianPolicy, attention: TensorDictModuleBase,
-                 switch: InterventionSwitch, qp: CooperativeQP) -> None:
+                 switch: InterventionSwitch, qp: CooperativeQP, gate: object | None = None) -> None:
         super().__init__()
         if not isinstance(guardian, GuardianPolicy):
             raise TypeError(f"guardian must be a GuardianPolicy. Got {type(guardian).__name__}.")
@@ -78,13 +82,14 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
             raise TypeError(f"qp must be a CooperativeQP. Got {type(qp).__name__}.")
         if qp.m != guardian.config.action_dim:
             raise ValueError(f"qp must have m = guardian action_dim = {guardian.config.action_dim}. Got m = {qp.m}.")
-        self.guardian, self.attention, self.switch, self.qp = guardian, attention, switch, qp
+        if gate is not None and not (callable(getattr(gate, "step", None)) and callable(getattr(gate, "reset", None))):
+            raise TypeError(f"gate must have step(observation, state) and reset(mask). Got {type(gate).__name__}.")
+        self.guardian, self.attention, self.switch, self.qp, self.gate = guardian, attention, switch, qp, gate
         cfg = guardian.config
         self.register_buffer("u_low", torch.tensor(cfg.action_low), persistent=False)
         self.register_buffer("u_high", torch.tensor(cfg.action_high), persistent=False)
-        self.in_keys = [cfg.observation_key, STATE_KEY, IS_INIT_KEY, PILOT_ACTION_KEY,
-                        *[k for k in attention.in_keys if k not in (cfg.observation_key, IS_INIT_KEY)],
-                        QP_STATE_KEY]
+        own = [cfg.observation_key, *([cfg.state_key] if cfg.state_indices else []), STATE_KEY, IS_INIT_KEY]
+        self.in_keys = [*own, PILOT_ACTION_KEY, *[k for k in attention.in_keys if k not in own], QP_STATE_KEY]
         self.out_keys = [ACTION_KEY, GUARDIAN_ACTION_KEY, INTERVENTION_KEY, DISTANCE_KEY,
                          FALLBACK_KEY, QP_STATUS_KEY, *guardian.out_keys[1:], *attention.out_keys]
 
@@ -124,10 +129,17 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         is_init = td.get(IS_INIT_KEY, None)
         if is_init is not None and self.switch.batch_size == td.shape[0]:
             self.switch.reset(is_init.reshape(-1).bool())
+            if self.gate is not None:
+                self.gate.reset(is_init.reshape(-1).bool())
         sw = self.switch.step(td.get(PILOT_CENTER_KEY).to(c_G.dtype), c_G,
                               td.get(PILOT_VALID_KEY).reshape(-1))
+        decided = sw.intervention
+        if self.gate is not None:
+            cfg = self.guardian.config
+            vec = td.get(cfg.state_key, None)
+            decided = self.gate.step(td.get(cfg.observation_key), vec).to(decided).reshape(decided.shape)
         u_R, fallback = self._pilot_action(td, u_G)
-        intervention = torch.where(fallback, torch.ones_like(sw.intervention), sw.intervention)
+        intervention = torch.where(fallback, torch.ones_like(decided), decided)
         x0 = td.get(QP_STATE_KEY, None) if self.qp.has_model else None
         result = self.qp(u_R, u_G, intervention.to(u_G.dtype), x0, return_status=True)
         td.set(PILOT_ACTION_KEY, u_R)

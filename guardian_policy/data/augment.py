@@ -10,6 +10,10 @@ from perturbed states; we do it inside the recorded flight, two ways:
   for its action at every frame and that is the recorded label (``action``), so the
   dataset holds the pilot's corrective action on states off its own path (DAgger-style
   relabelling). ``action.applied`` holds what really flew, ``perturbed`` flags the frames.
+- ``mode="policy"`` (DAgger, Ross et al. 2011): a learned policy (``policy``, a saved
+  ``GuardianPolicy`` folder) runs at every frame and flies the bursts, while the pilot
+  (the expert) labels every frame. The dataset then holds the expert's answer on the
+  states the learner drifts into by its own errors, the ones plain cloning never sees.
 - ``mode="state"`` (envs with a hook): at the start of a burst the recorder calls
   ``env.unwrapped.perturb(rng, position_m=..., heading_rad=..., attitude_rad=...)``,
   which must displace the aircraft by random offsets of up to those sizes; the pilot then
@@ -27,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-AUGMENT_MODES = ("action", "state")
+AUGMENT_MODES = ("action", "policy", "state")
 
 
 @dataclass
@@ -55,6 +59,8 @@ class AugmentConfig:
     """``mode="state"``: largest heading offset (deg)."""
     attitude_deg: float = 10.0
     """``mode="state"``: largest roll / pitch offset (deg)."""
+    policy: str | None = None
+    """``mode="policy"``: the learner that flies the bursts (a saved-policy folder or shipped name)."""
 
     def __post_init__(self) -> None:
         if self.mode not in AUGMENT_MODES:
@@ -70,6 +76,8 @@ class AugmentConfig:
             )
         if self.warmup_steps < 0:
             raise ValueError(f"augment.warmup_steps must be >= 0. Got {self.warmup_steps}.")
+        if self.mode == "policy" and not self.policy:
+            raise ValueError("augment.mode='policy' needs augment.policy (a saved-policy folder).")
         for name in ("magnitude", "position_m", "heading_deg", "attitude_deg"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -83,6 +91,7 @@ class Perturber:
         config: the augmentation settings.
         action_low, action_high: (A,) bounds of the action space.
         env: the env (``mode="state"`` calls ``env.unwrapped.perturb``).
+        image_key: the image entry of the observation (``mode="policy"``: what the learner sees).
     """
 
     def __init__(
@@ -91,6 +100,7 @@ class Perturber:
         action_low: np.ndarray,
         action_high: np.ndarray,
         env: object | None = None,
+        image_key: str = "raycast",
     ) -> None:
         self.config = config
         self.low = np.asarray(action_low, dtype=np.float32)
@@ -108,6 +118,14 @@ class Perturber:
         self.rng = np.random.default_rng(0)
         self._left = 0
         self._held: np.ndarray | None = None
+        self._learner = None
+        if config.enabled and config.mode == "policy":
+            from guardian_policy.pilots import NetworkPilot
+            from guardian_policy.policies import GuardianPolicy
+
+            net = GuardianPolicy.from_pretrained(config.policy, write_saliency=False).eval()
+            self._learner = NetworkPilot(net, observation_key=image_key,
+                                         dt=float(getattr(getattr(env, "unwrapped", env), "dt", 0.05)))
 
     def reset(self, seed: int) -> None:
         """Restart for an episode; the bursts are a function of ``seed`` (reproducible)."""
@@ -116,20 +134,31 @@ class Perturber:
         self.rng = np.random.default_rng([int(seed), 0x5EED])
         self._left = 0
         self._held = None
+        if self._learner is not None:
+            self._learner.reset(seed)
 
-    def __call__(self, step: int, label: np.ndarray) -> tuple[np.ndarray, bool]:
+    def __call__(self, step: int, label: np.ndarray, obs: object = None,
+                 info: dict | None = None) -> tuple[np.ndarray, bool]:
         """The action to apply at ``step`` given the pilot's ``label`` (A,), and whether it
-        is perturbed."""
+        is perturbed. ``mode="policy"`` needs the observation and info the pilot saw."""
         cfg = self.config
         if not cfg.enabled:
             return label, False
+        learned = None
+        if self._learner is not None:
+            if obs is None:
+                raise ValueError("augment.mode='policy' needs the observation at every step.")
+            # the learner steps every frame so its recurrent state follows the flight
+            learned = np.clip(self._learner.act(obs, info or {}), self.low, self.high).astype(np.float32)
         if (
             self._left == 0
             and step >= cfg.warmup_steps
             and self.rng.random() < cfg.start_probability
         ):
             self._left = int(self.rng.integers(cfg.min_steps, cfg.max_steps + 1))
-            if cfg.mode == "action":
+            if cfg.mode == "policy":
+                pass
+            elif cfg.mode == "action":
                 m = cfg.magnitude
                 held = self.rng.uniform(-m, m, size=label.shape)
                 self._held = np.clip(held, self.low, self.high).astype(np.float32)
@@ -145,4 +174,6 @@ class Perturber:
         self._left -= 1
         if cfg.mode == "action":
             return self._held, True
+        if cfg.mode == "policy":
+            return learned, True
         return label, True

@@ -197,6 +197,14 @@ def load_frames(
     req = required_features(config, image_name=image_name)
     chosen = F.check_features(ds.meta.features, req, where=f"dataset {ds.root}")
     obs_key = chosen[next(iter(req))]
+    wanted = list(getattr(config, "state_indices", None) or [])
+    if wanted:
+        size = ds.meta.features.get(F.STATE, {}).get("shape", [0])[0]
+        if size <= max(wanted):
+            raise ValueError(
+                f"the policy reads state entries {wanted} but dataset {ds.root} has "
+                f"{'no ' + F.STATE if not size else f'{F.STATE} of size {size}'}."
+            )
     if not prefer_float and F.image_feature_key(image_name) in ds.meta.features:
         obs_key = F.image_feature_key(image_name)
     keys = [obs_key, F.ACTION, "episode_index", "frame_index", "index"]
@@ -213,6 +221,37 @@ def load_frames(
     starts, ends = np.r_[0, change], np.r_[change, len(ep)]
     episodes = {int(ep[s]): (int(s), int(e)) for s, e in zip(starts, ends, strict=True)}
     return Frames(str(ds.root), int(ds.fps), cols, episodes, obs_key)
+
+
+def concat_frames(parts: Sequence[Frames]) -> Frames:
+    """One :class:`Frames` of several datasets' frames; episodes are renumbered in order.
+
+    Raises:
+        ValueError: the parts differ in fps or in their columns.
+    """
+    if not parts:
+        raise ValueError("parts must hold at least one Frames. Got none.")
+    first = parts[0]
+    for p in parts[1:]:
+        if p.fps != first.fps or set(p.columns) != set(first.columns) or p.observation_feature != first.observation_feature:
+            raise ValueError(f"datasets {first.root} and {p.root} must have the same fps and features to be "
+                             f"joined. Got fps {first.fps} / {p.fps}, features {sorted(first.columns)} / "
+                             f"{sorted(p.columns)}.")
+    if len(parts) == 1:
+        return first
+    columns = {k: np.concatenate([p.columns[k] for p in parts]) for k in first.columns}
+    episodes, offset, number = {}, 0, 0
+    for p in parts:
+        for _, (s, e) in sorted(p.episodes.items()):
+            episodes[number] = (s + offset, e + offset)
+            number += 1
+        offset += len(p.columns[F.ACTION])
+    # episode_index must follow the renumbering: windows never cross an episode boundary
+    ep_col = np.empty(offset, dtype=columns["episode_index"].dtype)
+    for k, (s, e) in episodes.items():
+        ep_col[s:e] = k
+    columns["episode_index"] = ep_col
+    return Frames("+".join(p.root for p in parts), first.fps, columns, episodes, first.observation_feature)
 
 
 class SequenceDataset(torch.utils.data.Dataset):

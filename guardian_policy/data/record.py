@@ -28,20 +28,14 @@ from guardian_policy.data.config import (  # noqa: F401  (re-exported: the confi
     RecordConfig,
 )
 from guardian_policy.data.recorder import RecordSummary, record_to
+from guardian_policy.utils.recipes import parse_recipe
 
 USAGE = "usage: guardian-policy record RECIPE.yaml [--a.b=value ...]  (--help for the fields)"
 
 
 def parse_config(argv: list[str]) -> RecordConfig:
     """RecordConfig from ``[RECIPE, --overrides...]`` (``RECIPE`` may be omitted: defaults)."""
-    import draccus
-
-    recipe = None
-    if argv and not argv[0].startswith("-"):
-        recipe, argv = argv[0], argv[1:]
-        if not Path(recipe).is_file():
-            raise FileNotFoundError(f"RECIPE must be a YAML file. Got {recipe!r} (no such file).")
-    return draccus.parse(config_class=RecordConfig, config_path=recipe, args=argv)
+    return parse_recipe(RecordConfig, argv)
 
 
 def run(cfg: RecordConfig) -> RecordSummary:

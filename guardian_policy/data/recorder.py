@@ -134,7 +134,7 @@ class Recorder:
         self.progress = progress
         self.fps = dataset.fps
         space = env.action_space
-        self.perturber = Perturber(cfg.augment, space.low, space.high, env)
+        self.perturber = Perturber(cfg.augment, space.low, space.high, env, image_key=cfg.env.image_key)
         self.image_key = cfg.env.image_key
         self.img_ft = F.image_feature_key(self.image_key)
         self.float_ft = F.float_feature_key(self.image_key) if cfg.dataset.float_copy else None
@@ -173,7 +173,7 @@ class Recorder:
             if stop.requested:
                 return None
             label = np.asarray(pilot.act(obs, info), dtype=np.float32)
-            applied, perturbed = self.perturber(step, label)
+            applied, perturbed = self.perturber(step, label, obs, info)
             gaze = _gaze(pilot, step / self.fps)
             next_obs, reward, terminated, truncated, next_info = env.step(applied)
             caught_now = int(next_info.get("waypoints_caught", caught_total))

@@ -2,7 +2,8 @@
 
 Used to fly the pilot-imitation network ``f_R`` alone, or any ``GuardianPolicy`` as a
 pilot. The module is duck-typed (this layer does not import the policies): it must read
-``"observation"`` (and ``"recurrent_state"``, ``"is_init"``) and write ``"action"`` and
+``"observation"`` (and ``"recurrent_state"``, ``"is_init"``, and ``"state"``, the env's
+state vector, when the env observation has one) and write ``"action"`` and
 ``("next", "recurrent_state")``; if it writes ``"attention_center"`` that center serves as
 the pilot's gaze.
 """
@@ -45,6 +46,8 @@ class NetworkPilot(Pilot):
         image = observation[self.key] if isinstance(observation, dict) else observation
         td = TensorDict({"observation": torch.as_tensor(np.asarray(image), dtype=torch.float32)[None],
                          "is_init": torch.tensor([[self._first]])}, [1])
+        if isinstance(observation, dict) and "state" in observation:  # for policies that read instruments
+            td["state"] = torch.as_tensor(np.asarray(observation["state"]), dtype=torch.float32)[None]
         if self._state is not None:
             td["recurrent_state"] = self._state
         self.module(td)

@@ -25,6 +25,12 @@ class GuardianConfig:
     """TensorDict key of the image."""
     fps: float = 20.0
     """Control rate; ``dt = 1 / fps`` is the elapsed time fed to the CfC when the input has no ``dt``."""
+    state_indices: list[int] = field(default_factory=list)
+    """Entries of the env's state vector (TensorDict key ``state_key``) fed to the recurrent head
+    beside the image features. Empty: the image alone, as in the paper. The canyon recipes give
+    the aircraft's own instruments (air data and attitude), never its place in the canyon."""
+    state_key: str = "state"
+    """TensorDict key of the env's state vector, read only when ``state_indices`` is set."""
 
     # --- backbone ---
     preset: str | None = "canyon"
@@ -80,6 +86,9 @@ class GuardianConfig:
             raise ValueError(f"fps must be positive. Got {self.fps}.")
         if self.ncp_output_size is not None and self.head != "cfc":
             raise ValueError(f"ncp_output_size needs head='cfc'. Got head={self.head!r}.")
+        self.state_indices = [int(i) for i in self.state_indices]
+        if any(i < 0 for i in self.state_indices) or len(set(self.state_indices)) != len(self.state_indices):
+            raise ValueError(f"state_indices must be distinct non-negative indices. Got {self.state_indices}.")
         self.action_low = [float(v) for v in self.action_low]
         self.action_high = [float(v) for v in self.action_high]
         if len(self.action_low) != self.action_dim or len(self.action_high) != self.action_dim:

@@ -67,6 +67,7 @@ class GuardianPolicy(TensorDictModuleBase):
     key                                   shape                      meaning
     ====================================  =========================  ==========================
     ``"observation"`` (in)                (*B[, T], C, H, W) float   image in [0, 1]
+    ``"state"`` (in, if ``state_indices``)  (*B[, T], S_env) float  the env's state vector
     ``"recurrent_state"`` (in, optional)  (*B[, T], S)               state before the step
     ``"is_init"`` (in, optional)          (*B[, T], 1) bool          episode starts here
     ``"dt"`` (in, optional)               (*B[, T], 1)               seconds since last step
@@ -109,7 +110,8 @@ class GuardianPolicy(TensorDictModuleBase):
             raise TypeError(f"config must be a GuardianConfig. Got {type(config).__name__}.")
         self.config = config
         self.backbone = ConvBackbone(config.image_shape, config.conv_layers, config.dense_units)
-        self.core = build_core(config, self.backbone.output_size)
+        self.core = build_core(config, self.backbone.output_size + len(config.state_indices))
+        self.register_buffer("state_index", torch.tensor(config.state_indices, dtype=torch.long), persistent=False)
         self.action_head = nn.Linear(self.core.output_size, config.action_dim)
         low = torch.tensor(config.action_low)
         high = torch.tensor(config.action_high)
@@ -118,6 +120,8 @@ class GuardianPolicy(TensorDictModuleBase):
         self.write_saliency = write_saliency
         self._recurrent_mode = default_recurrent_mode
         self.in_keys = [config.observation_key, STATE_KEY, IS_INIT_KEY]
+        if config.state_indices:
+            self.in_keys.insert(1, config.state_key)
         self.out_keys = [ACTION_KEY, SALIENCY_KEY, CENTER_KEY, ("next", STATE_KEY)]
 
     # --- TorchRL plumbing ---
@@ -148,6 +152,23 @@ class GuardianPolicy(TensorDictModuleBase):
                 f"Got values in [{lo:.4g}, {hi:.4g}]."
             )
 
+    def _read_state_vector(self, tensordict: TensorDictBase, lead: torch.Size) -> torch.Tensor | None:
+        """The env state vector as (N, T, S_env), checked, or None when the config reads none."""
+        if not self.config.state_indices:
+            return None
+        key = self.config.state_key
+        vec = tensordict.get(key, None)
+        if vec is None:
+            raise KeyError(f"this policy reads the env state vector under {key!r} "
+                           f"(state_indices={self.config.state_indices}); the tensordict has none.")
+        vec = vec.reshape(*lead, -1)
+        if vec.shape[-1] <= max(self.config.state_indices):
+            raise ValueError(f"{key} must have more than {max(self.config.state_indices)} entries "
+                             f"(state_indices). Got {vec.shape[-1]}.")
+        if not torch.isfinite(vec).all():
+            raise ValueError(f"{key} must be finite.")
+        return vec
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs, state, is_init, dt, batch_shape = read_sequence(
             tensordict,
@@ -157,7 +178,8 @@ class GuardianPolicy(TensorDictModuleBase):
             default_dt=self.config.dt,
         )
         self._check_observation(obs)
-        action, states, saliency = self.run(obs, state, is_init, dt)
+        proprio = self._read_state_vector(tensordict, obs.shape[:2])
+        action, states, saliency = self.run(obs, state, is_init, dt, proprio)
         tensordict.set(ACTION_KEY, write_sequence(action, batch_shape))
         tensordict.set(("next", STATE_KEY), write_sequence(states, batch_shape))
         if saliency is not None:
@@ -172,6 +194,7 @@ class GuardianPolicy(TensorDictModuleBase):
         state: torch.Tensor | None = None,
         is_init: torch.Tensor | None = None,
         dt: torch.Tensor | None = None,
+        proprio: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Tensor-level forward without key handling or input checks.
 
@@ -180,6 +203,8 @@ class GuardianPolicy(TensorDictModuleBase):
             state: (N, S) state before the first step, or None for zeros.
             is_init: (N, T) bool resets, or None.
             dt: (N, T, 1) elapsed seconds, or None for ``1 / fps``.
+            proprio: (N, T, S_env) env state vectors; required when the config has
+                ``state_indices`` (the entries it reads), ignored otherwise.
 
         Returns:
             ``(action (N, T, A), states (N, T, S), saliency (N, T, H, W) or None)``.
@@ -188,7 +213,12 @@ class GuardianPolicy(TensorDictModuleBase):
         if dt is None:
             dt = obs.new_full((n, t, 1), self.config.dt)
         features, activations = self.backbone(obs.flatten(0, 1))
-        y, states = self.core.unroll(features.view(n, t, -1), state, is_init, dt)
+        features = features.view(n, t, -1)
+        if self.config.state_indices:
+            if proprio is None:
+                raise ValueError(f"proprio must be given: this policy reads state entries {self.config.state_indices}.")
+            features = torch.cat([features, proprio.index_select(-1, self.state_index).to(features.dtype)], -1)
+        y, states = self.core.unroll(features, state, is_init, dt)
         action = self.action_mid + self.action_half * torch.tanh(self.action_head(y))
         saliency = None
         if self.write_saliency:
@@ -241,7 +271,8 @@ def available_pretrained() -> list[str]:
 
 
 def resolve_pretrained(name_or_path: str | Path) -> Path:
-    """Folder of a saved policy from a shipped name or a path; refuses pickle files."""
+    """Folder of a saved policy from a shipped name, a saved-policy folder or a training run
+    folder (its best checkpoint); refuses pickle files."""
     path = Path(name_or_path)
     if path.suffix in PICKLE_SUFFIXES:
         raise ValueError(
@@ -251,6 +282,10 @@ def resolve_pretrained(name_or_path: str | Path) -> Path:
         )
     if not path.is_dir() and (PRETRAINED_DIR / str(name_or_path)).is_dir():
         path = PRETRAINED_DIR / str(name_or_path)
+    best = path / "checkpoints" / "best.json"
+    if path.is_dir() and not (path / WEIGHTS_NAME).is_file() and best.is_file():
+        # a training run folder: its best checkpoint (chosen by the closed-loop metric)
+        path = path / "checkpoints" / json.loads(best.read_text())["path"]
     if not path.is_dir():
         raise FileNotFoundError(
             f"name_or_path must be a shipped policy name {available_pretrained()} or a folder "

@@ -80,6 +80,15 @@ def dataset_fingerprint(root: str | Path) -> dict[str, Any]:
     return {"root": str(root), **body, "fingerprint": digest}
 
 
+def datasets_fingerprint(roots: list[str | Path]) -> dict[str, Any]:
+    """:func:`dataset_fingerprint` of one root, or of several joined in this order."""
+    if len(roots) == 1:
+        return dataset_fingerprint(roots[0])
+    parts = [dataset_fingerprint(r) for r in roots]
+    digest = hashlib.sha256("".join(p["fingerprint"] for p in parts).encode()).hexdigest()
+    return {"root": "+".join(str(r) for r in roots), "datasets": parts, "fingerprint": digest}
+
+
 def rng_state() -> dict[str, Any]:
     """Python, NumPy and torch RNG states as tensors and plain values."""
     kind, keys, pos, has_gauss, cached = np.random.get_state()

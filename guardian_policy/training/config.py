@@ -9,7 +9,9 @@ seeds              used for
 =================  ==============================================================
 0 .. 99            held-out test seeds (the model card's figures); never trained on
 1000 .. 1087       expert demonstrations (``recipes/record_canyon_expert.yaml``)
+1200 .. 1399       DAgger rounds 1 and 2 (``recipes/record_canyon_dagger.yaml``)
 2000 .. 2049       pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
+3000 .. 3099       threshold tuning of the paper experiment (``recipes/experiment_canyon.yaml``)
 5000 .. 5099       closed-loop validation during training (``eval.first_seed``)
 >= 10000           the expert's own tuning seeds
 =================  ==============================================================
@@ -33,6 +35,9 @@ class DataConfig:
 
     root: str = "datasets/canyon_expert_small"
     """Local LeRobot v3.0 dataset root (nothing is fetched)."""
+    extra_roots: list[str] = field(default_factory=list)
+    """Further datasets with the same features (e.g. DAgger rounds, ``augment.mode=policy``):
+    their episodes join ``root``'s in the episode split."""
     image_name: str = "raycast"
     """Image feature name (``observation.<name>`` float copy, else ``observation.images.<name>``)."""
     seq_len: int = 32
@@ -180,6 +185,9 @@ class TrainConfig:
     convs on a shared 2-core CPU, 1 thread measured 3x faster than 2 (guardian-policy bench train)."""
     progress: bool = True
     """Show a tqdm progress bar."""
+    init_from: str | None = None
+    """Start from this saved policy's weights (a folder or shipped name; same architecture),
+    e.g. the previous DAgger round. None: random initialization from ``seed``."""
     resume: bool = False
     """Continue the run in ``output_dir`` from its last checkpoint."""
     overwrite: bool = False

@@ -33,16 +33,26 @@ from guardian_policy.training.sampling import StepBatchSampler
 class BehaviourCloning(nn.Module):
     """The policy's tensor-level forward as a plain module (what DDP wraps).
 
-    ``forward(obs (B, T, C, H, W), is_init (B, T) bool) -> action (B, T, A)``; each window
-    starts from the zero state (truncated BPTT over ``T`` steps).
+    ``forward(obs (B, T, C, H, W), is_init (B, T) bool, proprio (B, T, S_env) or None) ->
+    action (B, T, A)``; each window starts from the zero state (truncated BPTT over ``T`` steps).
     """
 
     def __init__(self, policy: nn.Module) -> None:
         super().__init__()
         self.policy = policy
 
-    def forward(self, obs: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
-        return self.policy.run(obs, None, is_init)[0]
+    def forward(self, obs: torch.Tensor, is_init: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
+        return self.policy.run(obs, None, is_init, proprio=proprio)[0]
+
+
+def batch_state_vector(batch: dict[str, torch.Tensor], policy: nn.Module, device) -> torch.Tensor | None:
+    """The batch's env state vectors (B, T, S_env) when the policy reads them, else None."""
+    if not policy.config.state_indices:
+        return None
+    if "state" not in batch:
+        raise ValueError(f"the policy reads state entries {policy.config.state_indices} but the dataset "
+                         "has no observation.state.")
+    return batch["state"].to(device)
 
 
 def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -83,7 +93,8 @@ def validation_loss(policy: nn.Module, loader: Any, burn_in: int, max_batches: i
     for i, batch in enumerate(loader):
         if max_batches and i >= max_batches:
             break
-        pred = policy.run(batch["observation"].to(device), None, batch["is_init"][..., 0].to(device))[0]
+        pred = policy.run(batch["observation"].to(device), None, batch["is_init"][..., 0].to(device),
+                          proprio=batch_state_vector(batch, policy, device))[0]
         mask = loss_mask(batch, burn_in).to(device)
         n = float(mask.sum())
         total += float(masked_mse(pred, batch["action"].to(device), mask)) * n
@@ -129,7 +140,12 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     from accelerate.utils import set_seed
     from tqdm import tqdm
 
-    from guardian_policy.data.loading import SequenceDataset, load_frames, split_episodes
+    from guardian_policy.data.loading import (
+        SequenceDataset,
+        concat_frames,
+        load_frames,
+        split_episodes,
+    )
     from guardian_policy.policies import GuardianPolicy
     from guardian_policy.training.evaluation import evaluate_policy
 
@@ -150,7 +166,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         if last is not None and saved.is_file() and saved.read_text() != config_yaml:
             print(f"warning: the config differs from the one saved in {saved}", file=sys.stderr)
         ckpt.atomic_write_text(saved, config_yaml)
-        fingerprint = ckpt.dataset_fingerprint(cfg.data.root)
+        fingerprint = ckpt.datasets_fingerprint([cfg.data.root, *cfg.data.extra_roots])
         ckpt.atomic_write_text(run_dir / "dataset_fingerprint.json", json.dumps(fingerprint, indent=2))
         info_path = run_dir / "run_info.json"
         info = json.loads(info_path.read_text()) if info_path.is_file() else {"commands": []}
@@ -159,13 +175,19 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         ckpt.atomic_write_text(info_path, json.dumps(info, indent=2))
 
     # --- data: windows of T frames, split by episode ---
-    frames = load_frames(cfg.data.root, cfg.policy, image_name=cfg.data.image_name)
+    frames = concat_frames([load_frames(root, cfg.policy, image_name=cfg.data.image_name)
+                            for root in [cfg.data.root, *cfg.data.extra_roots]])
     train_eps, val_eps = split_episodes(sorted(frames.episodes), cfg.data.val_fraction, cfg.data.split_seed)
     train_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=train_eps, stride=cfg.data.stride)
     val_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=val_eps) if val_eps else None
 
     # --- policy, optimizer, schedule ---
     policy = GuardianPolicy(cfg.policy, write_saliency=False)
+    if cfg.init_from:
+        start_policy = GuardianPolicy.from_pretrained(cfg.init_from, write_saliency=False)
+        if start_policy.config.to_dict() != cfg.policy.to_dict():
+            raise ValueError(f"init_from {cfg.init_from} has another architecture than the recipe's policy.")
+        policy.load_state_dict(start_policy.state_dict())
     model = BehaviourCloning(policy)
     o = cfg.optim
     optimizer = torch.optim.AdamW(model.parameters(), lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
@@ -258,7 +280,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         # augmentation noise depends on (seed, step, rank) only: resumes redraw it exactly
         gen.manual_seed(cfg.seed * 7_919 + step * 104_729 + rank)
         obs = augment_images(batch["observation"], cfg.augment, gen, rgb=rgb).to(device)
-        pred = model(obs, batch["is_init"][..., 0].to(device))
+        pred = model(obs, batch["is_init"][..., 0].to(device), batch_state_vector(batch, policy, device))
         loss = masked_mse(pred, batch["action"].to(device), loss_mask(batch, cfg.data.burn_in).to(device))
         optimizer.zero_grad(set_to_none=True)
         accelerator.backward(loss)
@@ -310,7 +332,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
             "last_eval": next((r for r in reversed(lines) if r["kind"] == "eval"), None),
             "best": best,
             "best_checkpoint": (ckpt.read_pointer(run_dir, "best") or {}).get("path"),
-            "dataset_fingerprint": ckpt.dataset_fingerprint(cfg.data.root)["fingerprint"],
+            "dataset_fingerprint": ckpt.datasets_fingerprint([cfg.data.root, *cfg.data.extra_roots])["fingerprint"],
         }
         ckpt.atomic_write_text(run_dir / "final_metrics.json", json.dumps(final, indent=2))
     accelerator.wait_for_everyone()

@@ -19,51 +19,24 @@ from __future__ import annotations
 import os
 import shlex
 import sys
-from pathlib import Path
 from typing import Any
 
 from guardian_policy.training.config import TrainConfig
+from guardian_policy.utils.recipes import RecipeError, parse_recipe
+
+__all__ = ["RecipeError", "main", "parse_config", "run"]
 
 USAGE = "usage: guardian-policy train RECIPE.yaml [--a.b=value ...] [--resume]  (--help: fields)"
 
 
-class RecipeError(ValueError):
-    """A recipe or override names a field that does not exist or holds a bad value."""
-
-
 def parse_config(argv: list[str]) -> TrainConfig:
-    """TrainConfig from ``[RECIPE, --overrides...]`` (``RECIPE`` may be omitted: defaults).
-
-    A bare ``--resume`` means ``--resume=true``.
+    """TrainConfig from ``[RECIPE, --overrides...]``; a bare ``--resume`` means ``--resume=true``.
 
     Raises:
         FileNotFoundError: ``RECIPE`` is not a file.
         RecipeError: naming the unknown or invalid field (and the recipe).
     """
-    import draccus
-    from draccus.utils import DecodingError, ParsingError
-
-    recipe = None
-    if argv and not argv[0].startswith("-"):
-        recipe, argv = argv[0], argv[1:]
-        if not Path(recipe).is_file():
-            raise FileNotFoundError(f"RECIPE must be a YAML file. Got {recipe!r} (no such file).")
-    argv = ["--resume=true" if a == "--resume" else a for a in argv]
-    where = f"recipe {recipe}" if recipe else "the config"
-    try:
-        return draccus.parse(config_class=TrainConfig, config_path=recipe, args=argv)
-    except (DecodingError, ParsingError) as err:
-        # a field's own check (__post_init__) says what is wrong better than draccus does
-        cause = err.__cause__
-        why = f"{err}; {cause}" if isinstance(cause, ValueError | TypeError) else str(err)
-        raise RecipeError(f"{where} has an invalid field: {why}") from err
-    except SystemExit as err:  # argparse rejected an override (the message is on stderr)
-        if err.code in (0, None):  # --help
-            raise
-        bad = [a for a in argv if a.startswith("--")]
-        raise RecipeError(
-            f"the overrides {bad} must name TrainConfig fields (--a.b=value); see --help."
-        ) from err
+    return parse_recipe(TrainConfig, argv, flags=("resume",))
 
 
 def run(argv: list[str], command: str | None = None) -> dict[str, Any]:

@@ -1,0 +1,514 @@
+"""Baseline intervention gates: who flies, decided without attention.
+
+The experiment compares the paper's attention-gated switch
+(:class:`~guardian_policy.coop.switch.InterventionSwitch`) with gates that produce the
+same signal ``I`` from something else:
+
+- :class:`TimeToCollisionGate`: the prior-work "risk filter", ``I = 1`` while the time to
+  collision along the nose is below a threshold (hysteresis and minimum dwell optional);
+- :class:`RandomGate`: interventions at random with a given long-run rate and mean
+  duration; the control that tells whether attention carries information at all;
+- :class:`ConstantGate`: a fixed ``I``, which turns the cooperative QP into a fixed-weight
+  linear blend (:func:`blend_to_intervention` gives the ``I`` of a blend).
+
+Every gate is a small stateful object with the interface of the switch::
+
+    gate.reset(mask=None)                       # mask (B,) bool, or everything
+    I = gate.step(observation, state)           # (B, C, H, W), (B, S) or None -> (B,)
+
+The batch size is fixed by the first ``step`` (``reset()`` without a mask frees it), and
+``I`` has the observation's dtype and device.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol, runtime_checkable
+
+import torch
+
+from guardian_policy.utils.checks import check_range, check_tensor
+
+__all__ = [
+    "ConstantGate",
+    "Gate",
+    "RandomGate",
+    "TimeToCollisionGate",
+    "blend_to_intervention",
+    "central_window",
+    "time_to_collision",
+]
+
+#: Default half-angle (degrees) of the cone around the nose whose rays
+#: :class:`TimeToCollisionGate` watches; see its docstring for why.
+DEFAULT_CONE_DEG = 10.0
+
+
+@runtime_checkable
+class Gate(Protocol):
+    """What the experiment needs of an intervention gate."""
+
+    def reset(self, mask: torch.Tensor | None = None) -> None: ...
+
+    def step(self, observation: torch.Tensor, state: torch.Tensor | None = None
+             ) -> torch.Tensor: ...
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def _check_positive(name: str, value: float) -> float:
+    v = check_range(name, value, 0.0, None, low_open=True)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite positive number. Got {value}.")
+    return v
+
+
+def _check_nonnegative(name: str, value: float) -> float:
+    v = check_range(name, value, 0.0)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number >= 0. Got {value}.")
+    return v
+
+
+def _check_mask(mask: torch.Tensor, batch_size: int | None) -> None:
+    check_tensor("mask", mask, ndim=1, floating=False)
+    if mask.dtype != torch.bool or (batch_size is not None and mask.shape[0] != batch_size):
+        want = "(B,)" if batch_size is None else f"({batch_size},)"
+        raise ValueError(f"mask must be a bool tensor of shape {want}. "
+                         f"Got {mask.dtype} of shape {tuple(mask.shape)}.")
+
+
+class _BatchedGate:
+    """Batch-size bookkeeping shared by the gates (as ``InterventionSwitch`` does it)."""
+
+    def __init__(self) -> None:
+        self._B: int | None = None
+
+    @property
+    def batch_size(self) -> int | None:
+        """Batch size of the current state (None before the first step)."""
+        return self._B
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Reset all entries (``mask=None``) or those where ``mask`` ``(B,)`` is True."""
+        if mask is not None:
+            _check_mask(mask, self._B)
+        if mask is None or self._B is None:
+            self._B = None
+            self._reset_all()
+            return
+        self._reset_masked(mask)
+
+    def _reset_all(self) -> None:
+        pass
+
+    def _reset_masked(self, mask: torch.Tensor) -> None:
+        pass
+
+    def _check_batch(self, observation: torch.Tensor, state: torch.Tensor | None,
+                     *, image: bool = True) -> int:
+        if image:
+            check_tensor("observation", observation, ndim=4)
+        else:
+            check_tensor("observation", observation, ndim=(1, 2, 3, 4), finite=False)
+        B = observation.shape[0]
+        if state is not None:
+            check_tensor("state", state, ndim=2, finite=False)
+            if state.shape[0] != B or state.shape[1] < 1:
+                raise ValueError(f"state must have shape ({B}, S) with S >= 1. "
+                                 f"Got shape {tuple(state.shape)}.")
+        if self._B is None:
+            self._B = B
+        elif B != self._B:
+            raise ValueError(f"observation must have batch size {self._B} (the gate's state); "
+                             f"call reset() to change it. Got {B}.")
+        return B
+
+
+# ----------------------------------------------------------------- time to collision
+
+
+def central_window(height: int, width: int, rows_frac: float, cols_frac: float
+                   ) -> tuple[slice, slice]:
+    """The central ``rows_frac x cols_frac`` part of an ``(H, W)`` image as two slices.
+
+    The window keeps the image's symmetry: its size is ``round(frac * size)`` (at least
+    1), grown by one where needed so that equal margins remain on both sides.
+    """
+    out = []
+    for name, size, frac_name, frac in (("height", height, "rows_frac", rows_frac),
+                                        ("width", width, "cols_frac", cols_frac)):
+        if not (isinstance(size, int) and size >= 1):
+            raise ValueError(f"{name} must be a positive integer. Got {size!r}.")
+        f = check_range(frac_name, frac, 0.0, 1.0, low_open=True)
+        n = max(1, round(f * size))
+        if (size - n) % 2:
+            n += 1  # centered: equal margins on both sides
+        n = min(n, size)
+        start = (size - n) // 2
+        out.append(slice(start, start + n))
+    return out[0], out[1]
+
+
+def _cone_slice(size: int, fov: float, cone: float) -> slice:
+    """Rays within ``cone`` degrees of the axis of ``size`` rays spread over ``fov`` degrees
+    (``np.linspace(-fov/2, fov/2, size)`` as the ray caster lays them out)."""
+    if size == 1:
+        return slice(0, 1)
+    spacing = fov / (size - 1)
+    # Ray k sits at (k - (size - 1) / 2) * spacing; keep |angle| <= cone, at least the
+    # center ray (or the central pair for an even size).
+    half = (size - 1) / 2
+    k = math.floor(cone / spacing + half + 1e-9)  # last index inside
+    k = min(max(k, math.ceil(half)), size - 1)
+    return slice(size - 1 - k, k + 1)
+
+
+def time_to_collision(observation: torch.Tensor, speed: torch.Tensor | float,
+                      max_range: float, window: tuple[slice, slice] | None = None
+                      ) -> torch.Tensor:
+    """Time to the nearest hit of the ray image within ``window``, at ``speed``.
+
+    Channel 0 of the CanyonRun ray image is ``1 - distance / max_range`` of the first hit,
+    0 where nothing is hit, so the nearest hit is the largest value:
+    ``distance = (1 - max) * max_range`` and ``TTC = distance / speed``.
+
+    Args:
+        observation: ``(B, C, H, W)`` ray images, channel 0 the depth channel.
+        speed: closing speed (m/s), a number or ``(B,)``.
+        max_range: ray length of the image (m).
+        window: ``(rows, cols)`` slices of the image to look at (None: all of it).
+
+    Returns:
+        ``(B,)`` seconds, in the observation's dtype; ``inf`` where nothing is hit within
+        the window or where ``speed <= 0`` (not closing).
+    """
+    check_tensor("observation", observation, ndim=4)
+    B = observation.shape[0]
+    max_range = _check_positive("max_range", max_range)
+    if window is None:
+        window = (slice(None), slice(None))
+    if not (isinstance(window, tuple) and len(window) == 2
+            and all(isinstance(s, slice) for s in window)):
+        raise TypeError(f"window must be a (rows, cols) tuple of slices or None. Got {window!r}.")
+    depth = observation[:, 0, window[0], window[1]]  # (B, h, w)
+    if depth.numel() == 0:
+        raise ValueError(f"window must select at least one pixel of an image of shape "
+                         f"{tuple(observation.shape[-2:])}. Got {window!r}.")
+    nearest = depth.reshape(B, -1).amax(dim=1)  # (B,), 0: nothing hit
+    if isinstance(speed, torch.Tensor):
+        check_tensor("speed", speed, ndim=(0, 1))
+        if speed.ndim == 1 and speed.shape[0] != B:
+            raise ValueError(f"speed must be a number or have shape ({B},). "
+                             f"Got shape {tuple(speed.shape)}.")
+        v = speed.to(device=observation.device, dtype=observation.dtype)
+    else:
+        s = float(speed)
+        if not math.isfinite(s):
+            raise ValueError(f"speed must be finite. Got {speed}.")
+        v = torch.full((B,), s, device=observation.device, dtype=observation.dtype)
+    v = v.expand(B)
+    distance = (1.0 - nearest) * max_range
+    inf = torch.full_like(distance, math.inf)
+    closing = v > 0
+    ttc = distance / torch.where(closing, v, torch.ones_like(v))
+    return torch.where((nearest > 0) & closing, ttc, inf)
+
+
+class TimeToCollisionGate(_BatchedGate):
+    """The prior-work risk filter: the guardian flies while a collision is near.
+
+    ``TTC = d / v``, ``d`` the distance of the nearest hit among the rays of a central
+    window of the ray image (the cone the aircraft flies into) and ``v`` the airspeed
+    (``state[:, 0] * cruise_speed``, CanyonRun's ``state[0]`` being airspeed over cruise
+    speed; ``cruise_speed`` when no state is given). ``I = 1`` when ``TTC < threshold_s``;
+    with hysteresis it is given back only when ``TTC > threshold_s + hysteresis_s``, and a
+    decision is held at least ``min_dwell_s`` (in steps of ``dt``) before it may flip.
+
+    The default window is the rays within ``cone_deg = 10`` degrees of the nose, per axis.
+    Why: the flight path lies inside it (the F-16 trims at 4.5 deg angle of attack, so the
+    velocity sits that far below the nose), and at a 2-3 s threshold and 110 m/s it spans
+    +-40-60 m around the path, several wingspans, so obstacles on the path register; the
+    canyon itself does not: wider rays meet the floor and walls of a straight canyon
+    (100 m below, 60-150 m to the sides) at 500+ m, beyond any sensible threshold. On the
+    default 19 x 33 image over 120 x 60 deg that is 7 rows (+-10 deg) x 5 columns
+    (+-7.5 deg).
+
+    Args:
+        threshold_s: TTC below which the guardian intervenes (s).
+        max_range: ray length of the image (m); CanyonRun's ``max_range``.
+        cruise_speed: the aircraft's cruise speed (m/s); scales ``state[:, 0]``.
+        fov_deg: ``(horizontal, vertical)`` field of view of the ray image (degrees).
+        rows_frac, cols_frac: window as fractions of the image height / width
+            (:func:`central_window`); None: the rays within ``cone_deg`` of the nose.
+        cone_deg: half-angle of the default window (degrees).
+        hysteresis_s: give control back only above ``threshold_s + hysteresis_s``.
+        min_dwell_s: minimum time a decision is held (s).
+        dt: control period (s).
+
+    Attributes:
+        last_ttc: ``(B,)`` the TTC of the last step (s), for logging.
+
+    Examples:
+        >>> import torch
+        >>> gate = TimeToCollisionGate(2.0, max_range=800.0, cruise_speed=100.0)
+        >>> obs = torch.zeros(2, 3, 19, 33)
+        >>> obs[0, 0, 9, 16] = 1.0 - 150.0 / 800.0  # a hit 150 m ahead: TTC 1.5 s
+        >>> gate.step(obs, None).tolist()
+        [1.0, 0.0]
+    """
+
+    def __init__(self, threshold_s: float, max_range: float, cruise_speed: float,
+                 fov_deg: tuple[float, float] = (120.0, 60.0), rows_frac: float | None = None,
+                 cols_frac: float | None = None, cone_deg: float = DEFAULT_CONE_DEG,
+                 hysteresis_s: float = 0.0, min_dwell_s: float = 0.0, dt: float = 0.05) -> None:
+        super().__init__()
+        self.threshold_s = _check_positive("threshold_s", threshold_s)
+        self.max_range = _check_positive("max_range", max_range)
+        self.cruise_speed = _check_positive("cruise_speed", cruise_speed)
+        try:
+            fov = tuple(float(f) for f in fov_deg)
+        except TypeError:
+            raise TypeError(f"fov_deg must be a (horizontal, vertical) pair. Got {fov_deg!r}.") from None
+        if len(fov) != 2 or not all(0.0 < f < 360.0 for f in fov):
+            raise ValueError(f"fov_deg must be (horizontal, vertical) in (0, 360) degrees. "
+                             f"Got {fov_deg!r}.")
+        self.fov_deg = fov
+        for name, frac in (("rows_frac", rows_frac), ("cols_frac", cols_frac)):
+            if frac is not None:
+                check_range(name, frac, 0.0, 1.0, low_open=True)
+        self.rows_frac, self.cols_frac = rows_frac, cols_frac
+        self.cone_deg = _check_positive("cone_deg", cone_deg)
+        self.hysteresis_s = _check_nonnegative("hysteresis_s", hysteresis_s)
+        self.min_dwell_s = _check_nonnegative("min_dwell_s", min_dwell_s)
+        self.dt = _check_positive("dt", dt)
+        self.dwell_steps = math.ceil(self.min_dwell_s / self.dt - 1e-9)
+        self._windows: dict[tuple[int, int], tuple[slice, slice]] = {}
+        self._on: torch.Tensor | None = None  # (B,) bool
+        self._since_flip: torch.Tensor | None = None  # (B,) int64 steps
+        self.last_ttc: torch.Tensor | None = None
+
+    @classmethod
+    def for_env(cls, env: Any, threshold_s: float, **kw: Any) -> TimeToCollisionGate:
+        """A gate for a CanyonRun env (wrapped or not): ``max_range``, ``fov_deg``,
+        ``cruise_speed`` and ``dt`` come from ``env.unwrapped``; ``kw`` may override them
+        or set the other arguments."""
+        u = getattr(env, "unwrapped", env)
+        try:
+            params = {"max_range": u.caster.max_range, "fov_deg": u.fov_deg,
+                      "cruise_speed": u.aircraft.cruise_speed, "dt": u.dt}
+        except AttributeError as e:
+            raise TypeError(f"env must be a CanyonRun env (with caster.max_range, fov_deg, "
+                            f"aircraft.cruise_speed and dt). Got {type(u).__name__}: {e}.") from None
+        return cls(threshold_s, **{**params, **kw})
+
+    def window(self, height: int, width: int) -> tuple[slice, slice]:
+        """The ``(rows, cols)`` slices of an ``(H, W)`` ray image the gate looks at."""
+        key = (height, width)
+        if key not in self._windows:
+            rows, cols = central_window(height, width, self.rows_frac or 1.0,
+                                        self.cols_frac or 1.0)
+            if self.rows_frac is None:
+                rows = _cone_slice(height, self.fov_deg[1], self.cone_deg)
+            if self.cols_frac is None:
+                cols = _cone_slice(width, self.fov_deg[0], self.cone_deg)
+            self._windows[key] = (rows, cols)
+        return self._windows[key]
+
+    def _reset_all(self) -> None:
+        self._on = self._since_flip = self.last_ttc = None
+
+    def _reset_masked(self, mask: torch.Tensor) -> None:
+        if self._on is None:
+            return
+        mask = mask.to(self._on.device)
+        self._on = self._on & ~mask
+        self._since_flip = torch.where(mask, torch.full_like(self._since_flip, 1 << 40),
+                                       self._since_flip)
+
+    def step(self, observation: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
+        """Advance one control step.
+
+        Args:
+            observation: ``(B, C, H, W)`` ray images (channel 0 depth).
+            state: ``(B, S)`` with ``state[:, 0]`` airspeed / cruise speed, or None.
+
+        Returns:
+            ``I`` ``(B,)`` in {0, 1}, the observation's dtype.
+        """
+        B = self._check_batch(observation, state)
+        if state is None:
+            speed: torch.Tensor | float = self.cruise_speed
+        else:
+            speed = state[:, 0].to(observation.dtype) * self.cruise_speed
+            # A missing airspeed must not switch the filter off: assume cruise.
+            speed = torch.where(torch.isfinite(speed), speed,
+                                torch.full_like(speed, self.cruise_speed))
+        ttc = time_to_collision(observation, speed, self.max_range,
+                                self.window(observation.shape[-2], observation.shape[-1]))
+        if self._on is None:
+            self._on = torch.zeros(B, dtype=torch.bool, device=observation.device)
+            self._since_flip = torch.full((B,), 1 << 40, dtype=torch.int64,
+                                          device=observation.device)
+        on = self._on
+        # Hysteresis: the threshold depends on who flies now.
+        want = torch.where(on, ~(ttc > self.threshold_s + self.hysteresis_s),
+                           ttc < self.threshold_s)
+        self._since_flip = self._since_flip + 1
+        blocked = (want != on) & (self._since_flip < self.dwell_steps)
+        new_on = torch.where(blocked, on, want)
+        self._since_flip = torch.where(new_on != on, torch.zeros_like(self._since_flip),
+                                       self._since_flip)
+        self._on, self.last_ttc = new_on, ttc
+        return new_on.to(observation.dtype)
+
+    __call__ = step
+
+
+# ----------------------------------------------------------------------------- random
+
+
+class RandomGate(_BatchedGate):
+    """Interventions at random: a two-state Markov chain per batch entry.
+
+    Each step an entry flying as pilot (``I = 0``) hands over with probability ``p_on``;
+    one under the guardian (``I = 1``) gives back with probability ``p_off``. Spells of
+    intervention are then geometric with mean ``1 / p_off`` steps, and the stationary
+    share of intervention is ``p_on / (p_on + p_off)``. Solving for the two targets::
+
+        p_off = dt / mean_duration_s
+        p_on  = rate * p_off / (1 - rate)
+
+    Both must be probabilities, hence ``mean_duration_s >= dt`` and
+    ``rate <= mean_duration_s / (mean_duration_s + dt)`` (the pilot's spells last at least
+    a step). Entries start (and ``reset`` puts them) at ``I = 0``; the random stream is a
+    seeded CPU ``torch.Generator`` that ``reset`` leaves alone, so a run is reproducible
+    from ``seed`` and the number of steps.
+
+    Args:
+        rate: long-run share of steps with ``I = 1``, in [0, 1).
+        mean_duration_s: mean length of an intervention (s).
+        dt: control period (s).
+        seed: seed of the generator, or one seed per batch entry (a list): each entry then
+            draws from its own stream.
+
+    Examples:
+        >>> import torch
+        >>> gate = RandomGate(rate=0.2, mean_duration_s=1.0, dt=0.05, seed=0)
+        >>> gate.step(torch.zeros(4, 3, 19, 33)).shape
+        torch.Size([4])
+    """
+
+    def __init__(self, rate: float, mean_duration_s: float, dt: float = 0.05,
+                 seed: int = 0) -> None:
+        super().__init__()
+        self.rate = check_range("rate", rate, 0.0)
+        if not self.rate < 1.0:
+            raise ValueError(f"rate must be in [0, 1) (at rate 1 the pilot never flies). "
+                             f"Got {rate}.")
+        self.mean_duration_s = _check_positive("mean_duration_s", mean_duration_s)
+        self.dt = _check_positive("dt", dt)
+        if self.mean_duration_s < self.dt:
+            raise ValueError(f"mean_duration_s must be >= dt = {self.dt} (an intervention "
+                             f"lasts at least one step). Got {mean_duration_s}.")
+        self.p_off = self.dt / self.mean_duration_s
+        self.p_on = self.rate * self.p_off / (1.0 - self.rate)
+        if self.p_on > 1.0 + 1e-12:
+            limit = self.mean_duration_s / (self.mean_duration_s + self.dt)
+            raise ValueError(f"rate must be at most mean_duration_s / (mean_duration_s + dt) "
+                             f"= {limit:.6g} for mean_duration_s={self.mean_duration_s}, "
+                             f"dt={self.dt} (the pilot's spells last at least one step). "
+                             f"Got {rate}.")
+        self.p_on = min(self.p_on, 1.0)
+        seeds = list(seed) if isinstance(seed, list | tuple) else [seed]
+        if not seeds or any(not isinstance(s, int) or isinstance(s, bool) for s in seeds):
+            raise TypeError(f"seed must be an int or a non-empty list of ints. Got {seed!r}.")
+        self.seed = seed
+        self.generator = torch.Generator().manual_seed(seeds[0])
+        # one stream per batch entry: an entry's draws then do not depend on which other
+        # entries share its batch (a run split into seed ranges draws what one run draws)
+        self._generators = ([torch.Generator().manual_seed(s) for s in seeds]
+                            if isinstance(seed, list | tuple) else None)
+        self._on: torch.Tensor | None = None  # (B,) bool, on CPU with the generator
+
+    def _reset_all(self) -> None:
+        self._on = None
+
+    def _reset_masked(self, mask: torch.Tensor) -> None:
+        if self._on is not None:
+            self._on = self._on & ~mask.cpu()
+
+    def step(self, observation: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
+        """Advance one control step; ``observation`` gives only the batch size, dtype and
+        device (any tensor with the batch first), ``state`` is checked and ignored.
+
+        Returns:
+            ``I`` ``(B,)`` in {0, 1}.
+        """
+        B = self._check_batch(observation, state, image=False)
+        if self._on is None:
+            self._on = torch.zeros(B, dtype=torch.bool)
+        if self._generators is None:
+            u = torch.rand(B, generator=self.generator, dtype=torch.float64)
+        elif len(self._generators) != B:
+            raise ValueError(f"observation must have batch size {len(self._generators)} (one per seed). Got {B}.")
+        else:
+            u = torch.cat([torch.rand(1, generator=g, dtype=torch.float64) for g in self._generators])
+        self._on = torch.where(self._on, u >= self.p_off, u < self.p_on)
+        dtype = observation.dtype if observation.is_floating_point() else torch.float32
+        return self._on.to(device=observation.device, dtype=dtype)
+
+    __call__ = step
+
+
+# --------------------------------------------------------------------------- constant
+
+
+class ConstantGate(_BatchedGate):
+    """A fixed ``I`` every step: the cooperative QP as a fixed-weight linear blend.
+
+    ``value`` may exceed 1: in the QP ``I`` multiplies ``Q_G``, and blends that favour the
+    guardian (``alpha > Q_G / (Q_h + Q_G)``) need ``I > 1``; see
+    :func:`blend_to_intervention`.
+
+    Args:
+        value: ``I``, finite and >= 0.
+    """
+
+    def __init__(self, value: float) -> None:
+        super().__init__()
+        self.value = _check_nonnegative("value", value)
+
+    def step(self, observation: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B,)`` filled with ``value`` (``observation`` gives batch size, dtype, device)."""
+        B = self._check_batch(observation, state, image=False)
+        dtype = observation.dtype if observation.is_floating_point() else torch.float32
+        return torch.full((B,), self.value, dtype=dtype, device=observation.device)
+
+    __call__ = step
+
+
+def blend_to_intervention(alpha: float, guardian_weight: float, pilot_weight: float = 1.0
+                          ) -> float:
+    """The ``I`` at which the cooperative QP is the blend ``(1 - alpha) u_R + alpha u_G``.
+
+    Without active constraints and with scalar weights the QP answers
+    ``u = (Q_h u_R + I Q_G u_G) / (Q_h + I Q_G)``; equating the weight of ``u_G`` with
+    ``alpha`` gives ``I = alpha Q_h / ((1 - alpha) Q_G)``.
+
+    Args:
+        alpha: weight of the guardian's control in the blend, in [0, 1) (``alpha = 1``
+            would need ``I = inf``).
+        guardian_weight: ``Q_G`` (> 0).
+        pilot_weight: ``Q_h`` (> 0).
+
+    Returns:
+        ``I >= 0``.
+    """
+    a = check_range("alpha", alpha, 0.0)
+    if not a < 1.0:
+        raise ValueError(f"alpha must be in [0, 1) (alpha = 1 needs an infinite I). Got {alpha}.")
+    q_g = _check_positive("guardian_weight", guardian_weight)
+    q_h = _check_positive("pilot_weight", pilot_weight)
+    return a * q_h / ((1.0 - a) * q_g)

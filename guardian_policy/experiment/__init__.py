@@ -1,0 +1,50 @@
+"""The paper experiment (``guardian-policy experiment``): conditions, statistics, reports.
+
+Episode records from the runner become ``results.json`` / ``results.md``
+(:func:`write_results`; schema in :mod:`guardian_policy.experiment.results`), partial runs
+are merged with :func:`merge_runs`, figures are drawn by the ``plot_*`` functions.
+
+- :mod:`~guardian_policy.experiment.stats`: bootstrap intervals, Fisher and Mann-Whitney tests.
+- :mod:`~guardian_policy.experiment.summary`: per-condition figures, the paper's numbers.
+- :mod:`~guardian_policy.experiment.results`: writing a run folder.
+- :mod:`~guardian_policy.experiment.merge`: merging run folders.
+- :mod:`~guardian_policy.experiment.report`: Markdown tables.
+- :mod:`~guardian_policy.experiment.plots`: PNG figures.
+"""
+
+from guardian_policy.experiment.merge import merge_runs
+from guardian_policy.experiment.plots import (
+    plot_conditions,
+    plot_saliency_pairs,
+    plot_timeline,
+    plot_tradeoff,
+)
+from guardian_policy.experiment.report import markdown_report
+from guardian_policy.experiment.results import build_results, write_results
+from guardian_policy.experiment.stats import bootstrap_ci, fisher_exact_p, mann_whitney_p
+from guardian_policy.experiment.summary import (
+    CONDITIONS,
+    PAPER,
+    summarize,
+    sweep_summary,
+    to_jsonable,
+)
+
+__all__ = [
+    "CONDITIONS",
+    "PAPER",
+    "bootstrap_ci",
+    "build_results",
+    "fisher_exact_p",
+    "mann_whitney_p",
+    "markdown_report",
+    "merge_runs",
+    "plot_conditions",
+    "plot_saliency_pairs",
+    "plot_timeline",
+    "plot_tradeoff",
+    "summarize",
+    "sweep_summary",
+    "to_jsonable",
+    "write_results",
+]

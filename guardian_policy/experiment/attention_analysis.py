@@ -1,0 +1,124 @@
+"""The paper's CfC-vs-LSTM attention comparison, made quantitative.
+
+The paper shows one frame where the CfC's VisualBackProp map sits on the waypoint and the
+LSTM's does not. Here both policies look at the same frames (the expert's flights on
+``analysis.seeds``, every ``analysis.every``-th frame with a waypoint in view) and three
+figures are measured per frame, then compared with a paired Wilcoxon signed-rank test:
+
+- ``mass_near_waypoint``: share of saliency mass within ``radius_px`` of the waypoint's pixels;
+- ``entropy``: normalized Shannon entropy of the map (1 = spread evenly, 0 = one pixel);
+- ``stability``: SSIM between the map on the clean frame and on the frame with Gaussian
+  observation noise (``noise_std``), averaged over ``noise_draws`` draws.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from guardian_policy.attention.analysis import mass_near, saliency_entropy, stability_under_noise
+from guardian_policy.experiment.config import ExperimentConfig
+from guardian_policy.experiment.stats import bootstrap_ci
+from guardian_policy.policies.modeling_guardian import GuardianPolicy
+
+EXAMPLES_FILE = "saliency_cfc_vs_lstm.png"
+METRICS = ("mass_near_waypoint", "entropy", "stability")
+
+
+def collect_frames(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Observations (N, 3, H, W) and state vectors (N, S) of the expert's flights with a
+    waypoint in view (ray-image channel 1), every ``analysis.every``-th such frame."""
+    from guardian_policy.experiment.runner import make_env
+    from guardian_policy.pilots import make_expert
+
+    a = cfg.analysis
+    env = make_env(cfg)
+    images, states = [], []
+    try:
+        expert = make_expert(env)
+        for seed in a.seeds:
+            obs, info = env.reset(seed=int(seed))
+            expert.reset(int(seed))
+            k, done = 0, False
+            while not done:
+                if (obs["raycast"][1] > 0.5).any():
+                    if k % a.every == 0:
+                        images.append(obs["raycast"].copy())
+                        states.append(obs["state"].copy())
+                    k += 1
+                obs, _, term, trunc, info = env.step(expert.act(obs, info))
+                done = term or trunc
+    finally:
+        env.close()
+    if not images:
+        raise ValueError(f"analysis.seeds {a.seeds} gave no frame with a waypoint in view.")
+    return np.stack(images).astype(np.float32), np.stack(states).astype(np.float32)
+
+
+def saliency_fn(policy: GuardianPolicy, states: np.ndarray):
+    """``obs (N, C, H, W) -> saliency (N, H, W)``: one step from the zero state per frame
+    (VisualBackProp reads the conv stack only, so the recurrent state does not change it)."""
+    vec = torch.from_numpy(states)[:, None]
+
+    @torch.no_grad()
+    def fn(obs: torch.Tensor) -> np.ndarray:
+        return policy.run(torch.as_tensor(obs, dtype=torch.float32)[:, None], proprio=vec)[2][:, 0].numpy()
+
+    return fn
+
+
+def _figures(values: np.ndarray) -> dict[str, Any]:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return {"mean": None, "ci": None, "n": 0}
+    return {"mean": float(v.mean()), "ci": list(bootstrap_ci(v, n_boot=4000, seed=0)), "n": int(v.size)}
+
+
+def compare_saliency(cfg: ExperimentConfig, out: Path) -> dict[str, Any]:
+    """Measure CfC (``cfg.guardian``) against LSTM (``cfg.guardian_lstm``); plot examples.
+
+    Raises:
+        FileNotFoundError: one of the policies is neither shipped nor a folder.
+    """
+    from scipy.stats import wilcoxon
+
+    from guardian_policy.experiment.plots import plot_saliency_pairs
+
+    a = cfg.analysis
+    models = {"cfc": GuardianPolicy.from_pretrained(cfg.guardian).eval(),
+              "lstm": GuardianPolicy.from_pretrained(cfg.guardian_lstm).eval()}
+    images, states = collect_frames(cfg)
+    mask = images[:, 1] > 0.5
+    per_frame: dict[str, dict[str, np.ndarray]] = {}
+    maps = {}
+    for name, policy in models.items():
+        fn = saliency_fn(policy, states)
+        sal = fn(torch.from_numpy(images))
+        maps[name] = sal
+        per_frame[name] = {
+            "mass_near_waypoint": mass_near(sal, mask, a.radius_px),
+            "entropy": saliency_entropy(sal),
+            "stability": stability_under_noise(fn, images, a.noise_std, a.noise_draws, seed=0),
+        }
+    result: dict[str, Any] = {"frames": int(len(images)), "seeds": list(a.seeds), "radius_px": a.radius_px,
+                              "noise_std": a.noise_std, "models": {"cfc": cfg.guardian, "lstm": cfg.guardian_lstm}}
+    for metric in METRICS:
+        x, y = per_frame["cfc"][metric], per_frame["lstm"][metric]
+        ok = np.isfinite(x) & np.isfinite(y)
+        diff = x[ok] - y[ok]
+        p = float(wilcoxon(x[ok], y[ok]).pvalue) if ok.sum() >= 2 and np.any(diff != 0) else None
+        result[metric] = {"cfc": _figures(x), "lstm": _figures(y), "p_wilcoxon": p}
+    # examples: frames spread over the set, preferring large waypoint areas (the paper's "approach")
+    area = mask.reshape(len(mask), -1).sum(1)
+    order = np.argsort(-area, kind="stable")[: max(a.examples * 4, a.examples)]
+    picks = sorted(order[np.linspace(0, len(order) - 1, min(a.examples, len(order))).astype(int)])
+    if cfg.plots and picks:
+        plot_saliency_pairs([{"observation": images[i], "cfc": maps["cfc"][i], "lstm": maps["lstm"][i],
+                              "title": f"#{i}: {per_frame['cfc']['mass_near_waypoint'][i]:.2f} / "
+                                       f"{per_frame['lstm']['mass_near_waypoint'][i]:.2f}"}
+                             for i in picks], out / EXAMPLES_FILE)
+        result["examples_file"] = EXAMPLES_FILE
+    return result

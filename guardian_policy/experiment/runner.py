@@ -1,0 +1,349 @@
+"""Fly the experiment's cells: one condition x one pilot profile x a range of seeds, in lockstep.
+
+A cell's flights run side by side: one env and one pilot per seed, and one batched
+:class:`~guardian_policy.coop.SharedAutonomyPolicy` for all of them, so the guardian, the
+pilot-imitation network and the switch run once per step for the whole batch. Every
+condition goes through the same shared-autonomy step; they differ only in who decides
+``I``:
+
+==========================  ===============================================================
+condition                   authority
+==========================  ===============================================================
+``pilot_alone``             ``I = 0`` (the guardian computes but never acts)
+``guardian_alone``          no pilot: the safe fallback hands the guardian every step
+``attention_gated_gaze``    the paper's switch on the simulated pilot's gaze
+``attention_gated_saliency``  the paper's switch on ``f_R``'s saliency center
+``linear_blend``            ``u = (1 - alpha) u_R + alpha u_G`` at every step
+``risk_filter``             ``I = 1`` while the raycast time to collision < threshold
+``random_gating``           ``I`` from a two-state Markov chain at the gaze condition's rate
+==========================  ===============================================================
+
+Each flight yields one episode record (see :mod:`guardian_policy.experiment.results`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from guardian_policy.coop.attention_sources import (
+    PILOT_GAZE_KEY,
+    PILOT_STATE_KEY,
+    GazeAttention,
+    SaliencyAttention,
+)
+from guardian_policy.coop.gates import (
+    ConstantGate,
+    RandomGate,
+    TimeToCollisionGate,
+    blend_to_intervention,
+)
+from guardian_policy.coop.gym_wrapper import default_qp
+from guardian_policy.coop.shared_autonomy import (
+    DISTANCE_KEY,
+    FALLBACK_KEY,
+    GUARDIAN_ACTION_KEY,
+    INTERVENTION_KEY,
+    PILOT_ACTION_KEY,
+    SharedAutonomyPolicy,
+)
+from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig
+from guardian_policy.experiment.config import ExperimentConfig
+from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
+from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY
+
+NO_PROFILE = "-"
+"""Profile field of the guardian flying alone."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One batch of flights: a condition, a profile and seeds, with the gate's parameters."""
+
+    condition: str
+    profile: str
+    seeds: tuple[int, ...]
+    d_f: float
+    params: tuple[tuple[str, float], ...] = ()
+    """Gate parameters as sorted (name, value) pairs (hashable, picklable)."""
+    tag: str = "main"
+    """``main``, ``sweep`` or ``tune``: which table the records feed."""
+    trace_seed: int | None = None
+    """Keep the per-step timeline of this seed's flight."""
+    round0_seed: int = 0
+    """The seed of round 0 (a record's ``round`` is ``seed - round0_seed``)."""
+
+    def param(self, name: str) -> float:
+        return dict(self.params)[name]
+
+
+@dataclass
+class Models:
+    """The networks a worker process loads once."""
+
+    guardian: GuardianPolicy
+    f_R: GuardianPolicy | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+_MODELS: dict[tuple[str, str | None], Models] = {}
+
+
+def load_models(guardian: str, pilot_model: str | None) -> Models:
+    """The guardian (and ``f_R``) by shipped name or path, cached per process."""
+    key = (guardian, pilot_model)
+    if key not in _MODELS:
+        g = GuardianPolicy.from_pretrained(guardian).eval()
+        f = GuardianPolicy.from_pretrained(pilot_model).eval() if pilot_model else None
+        _MODELS[key] = Models(g, f)
+    return _MODELS[key]
+
+
+def make_env(cfg: ExperimentConfig, render: bool = False):
+    """The experiment's env (no gymnasium checker: the runner feeds checked actions)."""
+    import gymnasium as gym
+
+    import guardian_policy.envs  # noqa: F401  (registers the envs)
+
+    kwargs = dict(cfg.env_kwargs)
+    if render:
+        kwargs["render_mode"] = "rgb_array"
+    return gym.make(cfg.env_id, disable_env_checker=True, **kwargs)
+
+
+def build_gate(cell: Cell, env: Any, dt: float, guardian_weight: float) -> Any:
+    """The baseline gate of ``cell.condition`` (None: the attention switch decides)."""
+    c = cell.condition
+    if c == "pilot_alone":
+        return ConstantGate(0.0)
+    if c == "linear_blend":
+        return ConstantGate(blend_to_intervention(cell.param("blend_alpha"), guardian_weight))
+    if c == "risk_filter":
+        return TimeToCollisionGate.for_env(env, cell.param("ttc_threshold_s"))
+    if c == "random_gating":
+        # one stream per (profile, seed): a flight draws the same wherever its seed is flown
+        base = sum(map(ord, cell.profile)) * 1_000_003
+        seeds = [(base + s) % (2**31) for s in cell.seeds]
+        return RandomGate(cell.param("random_rate"), cell.param("random_mean_duration_s"), dt=dt, seed=seeds)
+    return None
+
+
+def build_policy(cfg: ExperimentConfig, cell: Cell, models: Models, env: Any) -> SharedAutonomyPolicy:
+    """The shared-autonomy step every condition runs, with the cell's gate and attention source."""
+    dt = float(env.unwrapped.dt)
+    g = cfg.gating
+    if cell.condition == "attention_gated_saliency":
+        if models.f_R is None:
+            raise ValueError("attention_gated_saliency needs pilot_model (the pilot-imitation network f_R).")
+        attention: Any = SaliencyAttention(models.f_R)
+    else:
+        attention = GazeAttention()
+    switch = InterventionSwitch(SwitchConfig(d_f=cell.d_f, d_off=g.d_off_ratio * cell.d_f,
+                                             min_dwell_s=g.min_dwell_s, max_stale_s=g.max_stale_s, dt=dt))
+    qp = default_qp(env.action_space, horizon=g.horizon, guardian_weight=g.guardian_weight)
+    gate = build_gate(cell, env, dt, g.guardian_weight)
+    return SharedAutonomyPolicy(models.guardian, attention, switch, qp, gate=gate)
+
+
+def guardian_share(intervention: np.ndarray, guardian_weight: float) -> np.ndarray:
+    """The guardian's share of the applied control, ``I Q_G / (Q_h + I Q_G)`` (model-free QP)."""
+    w = intervention * guardian_weight
+    return w / (1.0 + w)
+
+
+class _Episode:
+    """Running figures of one flight."""
+
+    def __init__(self, seed: int, trace: bool) -> None:
+        self.seed, self.reward, self.steps = seed, 0.0, 0
+        self.taking, self.share_sum, self.dev_sum, self.dev_steps = 0, 0.0, 0.0, 0
+        self.onsets: list[float] = []
+        self.was_on = False
+        self.fallbacks = 0
+        self.info: dict = {}
+        self.done = False
+        self.trace: dict[str, list] | None = (
+            {"t": [], "distance": [], "intervention": [], "pilot_action": [], "applied_action": [],
+             "events": []} if trace else None)
+
+
+def fly_cell(cfg: ExperimentConfig, cell: Cell, models: Models | None = None,
+             on_step: Callable[[dict], None] | None = None) -> tuple[list[dict], dict | None]:
+    """Fly every seed of ``cell`` in lockstep; return the episode records and the trace.
+
+    Args:
+        cfg: the experiment.
+        cell: what to fly.
+        models: the loaded networks (default: :func:`load_models` of ``cfg``).
+        on_step: called after every step of the ``trace_seed`` flight with that step's
+            observation, saliency, centers, gaze, ``I`` and (with a rendering env) the chase
+            view: the flight video's feed.
+
+    Returns:
+        ``(records, trace)``: one record per seed in seed order; the ``trace_seed`` flight's
+        timeline (``t``, ``distance``, ``intervention``, ``pilot_action``, ``applied_action``
+        arrays and ``events``) or None.
+    """
+    models = models or load_models(cfg.guardian, cfg.pilot_model if cell.condition == "attention_gated_saliency"
+                                   else None)
+    envs = [make_env(cfg, render=on_step is not None and s == cell.trace_seed and cfg.video.chase_view)
+            for s in cell.seeds]
+    try:
+        return _fly(cfg, cell, models, envs, on_step)
+    finally:
+        for env in envs:
+            env.close()
+
+
+def _fly(cfg, cell, models, envs, on_step):
+    from guardian_policy.pilots import make_pilot
+
+    n = len(cell.seeds)
+    with_pilot = cell.condition != "guardian_alone"
+    pilots = [make_pilot(cell.profile, env) for env in envs] if with_pilot else [None] * n
+    policy = build_policy(cfg, cell, models, envs[0])
+    dt = float(envs[0].unwrapped.dt)
+    obs, eps = [], []
+    for env, pilot, seed in zip(envs, pilots, cell.seeds, strict=True):
+        o, info = env.reset(seed=int(seed))
+        if pilot is not None:
+            pilot.reset(int(seed))
+        obs.append(o)
+        ep = _Episode(int(seed), trace=seed == cell.trace_seed)
+        ep.info = info
+        eps.append(ep)
+    m = int(envs[0].action_space.shape[0])
+    u_R = np.zeros((n, m), np.float32)
+    gaze = np.zeros((n, 3), np.float32)
+    td = TensorDict({IS_INIT_KEY: torch.ones(n, 1, dtype=torch.bool)}, [n])
+    obs_key = models.guardian.config.observation_key
+    t = 0.0
+    with torch.no_grad():
+        while not all(e.done for e in eps):
+            for i, (ep, pilot) in enumerate(zip(eps, pilots, strict=True)):
+                if ep.done or pilot is None:
+                    continue
+                u_R[i] = np.asarray(pilot.act(obs[i], ep.info), dtype=np.float32)
+                g = pilot.gaze(t)
+                gaze[i] = (g.x, g.y, float(g.valid))
+            td.set(obs_key, torch.from_numpy(np.stack([o["raycast"] for o in obs])).float())
+            td.set("state", torch.from_numpy(np.stack([o["state"] for o in obs])).float())
+            if with_pilot:
+                td.set(PILOT_ACTION_KEY, torch.from_numpy(u_R.copy()))
+                td.set(PILOT_GAZE_KEY, torch.from_numpy(gaze.copy()))
+            policy(td)
+            applied = td.get("action").numpy()
+            inter = td.get(INTERVENTION_KEY).numpy().astype(np.float64)
+            share = guardian_share(inter, cfg.gating.guardian_weight)
+            dist = td.get(DISTANCE_KEY).numpy()
+            fallback = td.get(FALLBACK_KEY).numpy()
+            for i, (ep, env) in enumerate(zip(eps, envs, strict=True)):
+                if ep.done:
+                    continue
+                on = bool(share[i] >= 0.5 - 1e-9)  # the guardian holds the majority (a 0.5 blend ties)
+                if on and not ep.was_on:
+                    ep.onsets.append(t)
+                ep.was_on = on
+                ep.taking += on
+                ep.share_sum += float(share[i])
+                ep.fallbacks += bool(fallback[i]) and with_pilot
+                if with_pilot:
+                    ep.dev_sum += float(np.abs(applied[i] - u_R[i]).mean())
+                    ep.dev_steps += 1
+                caught_before = int(ep.info.get("waypoints_caught", 0))
+                o, r, term, trunc, info = env.step(applied[i])
+                obs[i], ep.info = o, info
+                ep.reward += float(r)
+                ep.steps += 1
+                ep.done = bool(term or trunc)
+                if ep.trace is not None:
+                    _trace_step(ep, t, dist[i], inter[i], u_R[i] if with_pilot else applied[i], applied[i],
+                                caught_before, bool(fallback[i]) and with_pilot)
+                    if on_step is not None:
+                        on_step(_video_step(td, i, o, inter[i], env, t, cell))
+            # carry the recurrent states, as TorchRL's step_mdp does
+            nxt = TensorDict({IS_INIT_KEY: torch.zeros(n, 1, dtype=torch.bool),
+                              STATE_KEY: td.get(("next", STATE_KEY))}, [n])
+            if ("next", PILOT_STATE_KEY) in td.keys(True):
+                nxt.set(PILOT_STATE_KEY, td.get(("next", PILOT_STATE_KEY)))
+            td = nxt
+            t += dt
+    records = [_record(cell, ep, dt) for ep in eps]
+    trace = next((_finish_trace(ep) for ep in eps if ep.trace is not None), None)
+    return records, trace
+
+
+def _trace_step(ep: _Episode, t: float, dist: float, inter: float, u_R: np.ndarray, u: np.ndarray,
+                caught_before: int, fallback: bool) -> None:
+    tr = ep.trace
+    tr["t"].append(t)
+    tr["distance"].append(float(dist))
+    tr["intervention"].append(float(inter))
+    tr["pilot_action"].append(np.asarray(u_R, float).copy())
+    tr["applied_action"].append(np.asarray(u, float).copy())
+    if int(ep.info.get("waypoints_caught", 0)) > caught_before:
+        tr["events"].append({"t": t, "kind": "waypoint"})
+    if ep.info.get("crash", False):
+        tr["events"].append({"t": t, "kind": "crash"})
+    if fallback:
+        tr["events"].append({"t": t, "kind": "fallback"})
+
+
+def _finish_trace(ep: _Episode) -> dict:
+    tr = dict(ep.trace)
+    for k in ("t", "distance", "intervention", "pilot_action", "applied_action"):
+        tr[k] = np.asarray(tr[k], dtype=float)
+    tr["seed"] = ep.seed
+    return tr
+
+
+def _video_step(td: TensorDict, i: int, obs: dict, inter: float, env: Any, t: float, cell: Cell) -> dict:
+    from guardian_policy.coop.attention_sources import PILOT_CENTER_KEY
+
+    chase = env.render() if env.unwrapped.render_mode == "rgb_array" else None
+    return {
+        "observation": obs["raycast"],
+        "saliency": td.get(SALIENCY_KEY)[i].numpy(),
+        "guardian_center": td.get(CENTER_KEY)[i].numpy(),
+        "pilot_gaze": td.get(PILOT_CENTER_KEY)[i].numpy(),
+        "intervention": float(inter),
+        "chase_rgb": chase,
+        "text": f"{cell.condition}  {cell.profile}  seed {cell.seeds[i]}  t={t:5.1f}s",
+        "guardian_action": td.get(GUARDIAN_ACTION_KEY)[i].numpy(),
+    }
+
+
+def _record(cell: Cell, ep: _Episode, dt: float) -> dict:
+    info = ep.info
+    crash = bool(info.get("crash", False))
+    steps = max(ep.steps, 1)
+    rec = {
+        "condition": cell.condition,
+        "profile": cell.profile,
+        "seed": ep.seed,
+        "round": ep.seed - cell.round0_seed,
+        "tag": cell.tag,
+        "d_f": cell.d_f,
+        "reward": ep.reward,
+        "crash": crash,
+        "crash_cause": str(info.get("crash_cause", "") or ""),
+        "steps": ep.steps,
+        "duration_s": ep.steps * dt,
+        "distance": float(info.get("distance", 0.0)),
+        "caught": int(info.get("waypoints_caught", 0)),
+        "total": int(info.get("waypoints_total", 0)),
+        "intervention_rate": ep.taking / steps,
+        "guardian_share": ep.share_sum / steps,
+        "authority_kept": ep.dev_sum / ep.dev_steps if ep.dev_steps else math.nan,
+        "pilot_fallback_steps": ep.fallbacks,
+        "crash_time_s": ep.steps * dt if crash else None,
+        "intervention_onsets_s": [round(x, 4) for x in ep.onsets],
+        **{f"param_{k}": v for k, v in cell.params},
+    }
+    return rec

@@ -1,0 +1,47 @@
+"""YAML recipes with command-line overrides: the one parser every ``guardian-policy`` command uses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TypeVar
+
+T = TypeVar("T")
+
+
+class RecipeError(ValueError):
+    """A recipe or override names a field that does not exist or holds a bad value."""
+
+
+def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ...] = ()) -> T:
+    """``config_class`` from ``[RECIPE, --a.b=value ...]`` (``RECIPE`` may be omitted: defaults).
+
+    A bare ``--NAME`` for a name in ``flags`` means ``--NAME=true``.
+
+    Raises:
+        FileNotFoundError: ``RECIPE`` is not a file.
+        RecipeError: naming the unknown or invalid field (and the recipe).
+    """
+    import draccus
+    from draccus.utils import DecodingError, ParsingError
+
+    recipe = None
+    if argv and not argv[0].startswith("-"):
+        recipe, argv = argv[0], argv[1:]
+        if not Path(recipe).is_file():
+            raise FileNotFoundError(f"RECIPE must be a YAML file. Got {recipe!r} (no such file).")
+    argv = [f"{a}=true" if a in {f"--{f}" for f in flags} else a for a in argv]
+    where = f"recipe {recipe}" if recipe else "the config"
+    try:
+        return draccus.parse(config_class=config_class, config_path=recipe, args=argv)
+    except (DecodingError, ParsingError) as err:
+        # a field's own check (__post_init__) says what is wrong better than draccus does
+        cause = err.__cause__
+        why = f"{err}; {cause}" if isinstance(cause, ValueError | TypeError) else str(err)
+        raise RecipeError(f"{where} has an invalid field: {why}") from err
+    except SystemExit as err:  # argparse rejected an override (the message is on stderr)
+        if err.code in (0, None):  # --help
+            raise
+        bad = [a for a in argv if a.startswith("--")]
+        raise RecipeError(
+            f"the overrides {bad} must name {config_class.__name__} fields (--a.b=value); see --help."
+        ) from err

@@ -1,0 +1,161 @@
+"""The experiment runner end to end: a mini experiment, resume, merge, and the lockstep
+runner against the plain one-flight loop."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from guardian_policy.experiment.config import ExperimentConfig
+from guardian_policy.experiment.run import main as experiment_main
+from guardian_policy.experiment.run import run_experiment
+from guardian_policy.experiment.runner import Cell, fly_cell
+from guardian_policy.policies import GuardianConfig, GuardianPolicy
+from guardian_policy.utils.recipes import parse_recipe
+
+REPO = Path(__file__).resolve().parents[1]
+RECIPE = str(REPO / "recipes" / "experiment_canyon.yaml")
+STEPS = 40
+CONDITION_KEYS = {"episodes", "reward_mean", "reward_std", "risk_level", "risk_ci", "waypoints_mean",
+                  "intervention_rate", "authority_kept"}
+
+
+@pytest.fixture(scope="module")
+def policies(tmp_path_factory) -> dict[str, str]:
+    """Untrained guardian, LSTM and f_R with the shipped recipes' inputs (fast, deterministic)."""
+    root = tmp_path_factory.mktemp("policies")
+    torch.manual_seed(0)
+    out = {}
+    for name, head in (("cfc", "cfc"), ("lstm", "lstm"), ("pilot", "cfc")):
+        GuardianPolicy(GuardianConfig(head=head, state_indices=[0, 2, 3, 6, 7, 8])).save_pretrained(root / name)
+        out[name] = str(root / name)
+    return out
+
+
+def mini_args(policies: dict[str, str], out: Path, first_seed: int = 0, rounds: int = 2,
+              conditions: str = "[pilot_alone, attention_gated_gaze]") -> list[str]:
+    """The shipped recipe cut down: 2 profiles x ``rounds`` rounds, short flights, no tuning."""
+    return [RECIPE, f"--guardian={policies['cfc']}", f"--guardian_lstm={policies['lstm']}",
+            f"--pilot_model={policies['pilot']}",
+            f"--env_kwargs={{mode: regular, aircraft: f16, control_rate: 20.0, max_steps: {STEPS}}}",
+            "--profiles=[novice, proficient]", f"--conditions={conditions}",
+            f"--first_seed={first_seed}", f"--rounds={rounds}", "--paper_rounds=1",
+            "--gating.d_f=0.15", "--gating.d_f_saliency=0.15", "--gating.ttc_threshold_s=2.5",
+            "--gating.blend_alpha=0.5", "--gating.random_rate={novice: 0.2, proficient: 0.2}",
+            "--gating.random_mean_duration_s=0.5", "--sweep.rounds=1", "--sweep.d_f=[0.1, 0.3]",
+            "--analysis.seeds=[0]", "--analysis.every=40", "--analysis.noise_draws=1",
+            "--analysis.examples=1", "--video.profile=novice", "--video.chase_view=false",
+            f"--out={out}", "--workers=1", "--progress=false"]
+
+
+def test_mini_experiment_writes_every_output_in_the_schema(policies, tmp_path):
+    out = tmp_path / "run"
+    assert experiment_main(mini_args(policies, out)) == 0
+    for name in ("results.json", "results.md", "episodes.jsonl", "sweep.jsonl", "conditions.png",
+                 "tradeoff_d_f.png", "timeline.png", "saliency_cfc_vs_lstm.png", "flight.mp4"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["conditions"]) == {"pilot_alone", "attention_gated_gaze"}
+    for figures in results["conditions"].values():
+        assert CONDITION_KEYS <= set(figures)
+        assert figures["episodes"] == 4  # 2 profiles x 2 rounds
+    assert set(results["tests"]["attention_gated_gaze"]) == {"p_risk", "p_reward"}
+    assert results["seeds"]["values"] == [0, 1]
+    assert {"pilot_alone", "attention_gated_gaze"} <= set(results["paper"])
+    records = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(records) == 8 and all(r["steps"] <= STEPS for r in records)
+    # I = 0 makes the model-free QP's answer the pilot's command exactly
+    alone = results["conditions"]["pilot_alone"]
+    assert alone["intervention_rate"] == 0.0 and alone["authority_kept"] == 0.0
+    sweep = [json.loads(line) for line in (out / "sweep.jsonl").read_text().splitlines()]
+    assert sorted({r["d_f"] for r in sweep}) == [0.1, 0.3] and len(sweep) == 4
+    analysis = results["attention_analysis"]
+    assert analysis["frames"] >= 1 and set(analysis["entropy"]) >= {"cfc", "lstm"}
+
+
+def test_a_rerun_reuses_finished_cells_and_writes_the_same_results(policies, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    cfg = parse_recipe(ExperimentConfig, mini_args(policies, out))
+    cfg.video.enabled = False
+    first = run_experiment(cfg)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a finished cell was flown again")
+
+    monkeypatch.setattr("guardian_policy.experiment.run.fly_cell", refuse)
+    second = run_experiment(cfg)
+    for key in ("conditions", "tests", "profiles", "sweep", "seeds"):
+        assert first[key] == second[key], key
+
+
+def test_two_seed_ranges_merged_equal_one_run_over_both(policies, tmp_path):
+    from guardian_policy.experiment.merge import main as merge_main
+
+    conditions = "[pilot_alone, attention_gated_gaze, random_gating]"
+    for name, first, rounds in (("a", 0, 1), ("b", 1, 1), ("all", 0, 2)):
+        args = mini_args(policies, tmp_path / name, first, rounds, conditions)
+        args += ["--plots=false", "--video.enabled=false", "--sweep.rounds=0"]
+        assert experiment_main(args) == 0
+    assert merge_main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "merged")]) == 0
+    merged = json.loads((tmp_path / "merged" / "results.json").read_text())
+    whole = json.loads((tmp_path / "all" / "results.json").read_text())
+    # float32 networks batched 2 vs 4 flights wide differ in the last bits; counts must not
+    for key in ("conditions", "tests", "profiles", "seeds", "config", "paper_protocol"):
+        assert_close_tree(merged[key], whole[key], key)
+
+
+def assert_close_tree(a, b, where: str) -> None:
+    """Equal structure and exact non-floats; floats equal to 1e-6 relative."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), where
+        for k in a:
+            assert_close_tree(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_close_tree(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and not isinstance(b, bool):
+        assert b == pytest.approx(a, rel=1e-6, abs=1e-9), where
+    else:
+        assert a == b, where
+
+
+def test_lockstep_pilot_alone_flies_exactly_the_plain_loop(policies):
+    """The batched runner with I = 0 must be the pilot flying alone: same flights as
+    :func:`guardian_policy.pilots.flight.fly`, seed by seed."""
+    import gymnasium as gym
+
+    import guardian_policy.envs  # noqa: F401
+    from guardian_policy.pilots import make_pilot
+    from guardian_policy.pilots.flight import fly
+
+    kwargs = {"mode": "regular", "aircraft": "f16", "control_rate": 20.0, "max_steps": 120}
+    cfg = ExperimentConfig(guardian=policies["cfc"], guardian_lstm=policies["lstm"],
+                           pilot_model=policies["pilot"], env_kwargs=kwargs, progress=False)
+    seeds = (3, 4, 5)
+    records, _ = fly_cell(cfg, Cell("pilot_alone", "novice", seeds, 0.15))
+    env = gym.make("guardian_policy/CanyonRun-v0", **kwargs)
+    try:
+        for seed, rec in zip(seeds, records, strict=True):
+            ref, _ = fly(make_pilot("novice", env), env, seed)
+            assert (rec["steps"], rec["crash"], rec["caught"]) == (ref["steps"], ref["crash"], ref["caught"])
+            assert rec["reward"] == pytest.approx(ref["reward"], abs=1e-9)
+            assert rec["distance"] == pytest.approx(ref["distance"], abs=1e-6)
+    finally:
+        env.close()
+
+
+def test_guardian_alone_takes_every_step_and_a_baseline_gate_decides(policies):
+    kwargs = {"mode": "regular", "aircraft": "f16", "control_rate": 20.0, "max_steps": 30}
+    cfg = ExperimentConfig(guardian=policies["cfc"], guardian_lstm=policies["lstm"],
+                           pilot_model=policies["pilot"], env_kwargs=kwargs, progress=False)
+    alone, _ = fly_cell(cfg, Cell("guardian_alone", "-", (0, 1), 0.15))
+    assert all(r["intervention_rate"] == 1.0 and np.isnan(r["authority_kept"]) for r in alone)
+    blend, _ = fly_cell(cfg, Cell("linear_blend", "novice", (0,), 0.15, (("blend_alpha", 0.25),)))
+    # a fixed 25% guardian share: never the majority, so never counted as an intervention
+    assert blend[0]["intervention_rate"] == 0.0
+    assert blend[0]["guardian_share"] == pytest.approx(0.25, abs=1e-6)
