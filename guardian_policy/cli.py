@@ -1,6 +1,6 @@
 """The ``guardian-policy`` command line.
 
-    guardian-policy bench {attention,qp,env,data,train,all}  benchmarks, figures side by side
+    guardian-policy bench {attention,qp,env,data,train,forest,all}  benchmarks, side by side
     guardian-policy record RECIPE [--a.b=value ...]          record flights into a LeRobot dataset
     guardian-policy train RECIPE [--a.b=value ...] [--resume] behaviour cloning
     guardian-policy experiment RECIPE [--out=DIR] [--workers=N] the paper's experiment (main job)
@@ -30,6 +30,7 @@ BENCHMARKS = {
     "env": "guardian_policy.bench.env",
     "data": "guardian_policy.bench.data",
     "train": "guardian_policy.bench.train",
+    "forest": "guardian_policy.bench.forest",
 }
 
 #: subcommand -> module whose ``main(argv)`` takes the rest of the command line

@@ -13,7 +13,9 @@
 #   guardian-policy experiment recipes/experiment_canyon.yaml --tune_only=true \
 #       --gating.d_f=null --gating.d_f_saliency=null --gating.ttc_threshold_s=null \
 #       --gating.blend_alpha=null --gating.random_rate={} --gating.random_mean_duration_s=null
-# (tuning.json; objective: risk + 0.5 x guardian share, see ExperimentConfig.tuning).
+# --out=outputs/tune --workers=2 (508 s + 124 s on this machine), which wrote
+# recipes/experiment_canyon_tuning.json (objective: risk + 0.5 x guardian share, see
+# ExperimentConfig.tuning); the main run copies that table into results.json / results.md.
 env_id: guardian_policy/CanyonRun-v0
 env_kwargs: {mode: regular, aircraft: f16, control_rate: 20.0, flight_distance: 4500.0}
 guardian: canyon_cfc
@@ -26,12 +28,12 @@ first_seed: 0
 rounds: 50
 paper_rounds: 10
 gating:
-  d_f: null
-  d_f_saliency: null
-  ttc_threshold_s: null
-  blend_alpha: null
-  random_rate: {}
-  random_mean_duration_s: null
+  d_f: 0.3
+  d_f_saliency: 0.2
+  ttc_threshold_s: 3.5
+  blend_alpha: 0.5
+  random_rate: {novice_overloaded: 0.2021, novice: 0.2169, intermediate_busy: 0.1443, intermediate: 0.0906, proficient: 0.0748, veteran: 0.0402}
+  random_mean_duration_s: 0.8916
   d_off_ratio: 0.8
   min_dwell_s: 0.5
   max_stale_s: 0.3
@@ -40,7 +42,7 @@ gating:
 tuning:
   first_seed: 3000
   rounds: 5
-  d_f: [0.1, 0.15, 0.2, 0.3]
+  d_f: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5]
   ttc_threshold_s: [1.5, 2.5, 3.5, 5.0]
   blend_alpha: [0.25, 0.5, 0.75]
   intervention_cost: 0.5
@@ -61,5 +63,6 @@ video:
   seed: null
   path: flight.mp4
   chase_view: true
+tuning_table: recipes/experiment_canyon_tuning.json
 out: outputs/experiment
 workers: 2

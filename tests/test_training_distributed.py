@@ -50,15 +50,21 @@ def test_two_cpu_processes_with_gloo(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", available_pretrained())
-def test_shipped_policy_loads_and_acts(name: str) -> None:
+def test_shipped_policy_reproduces_its_model_card_flight(name: str) -> None:
+    """A shipped policy loads, acts, and flies held-out seed 0 exactly as the evaluation stored
+    in its training_summary.json (the figures of hub_card.md) says it did."""
     from guardian_policy.pilots import NetworkPilot
     from guardian_policy.training.evaluation import fly, make_eval_env
 
-    policy = GuardianPolicy.from_pretrained(name)
-    assert (REPO / "guardian_policy" / "pretrained" / name / "training_summary.json").is_file()
-    env = make_eval_env("guardian_policy/CanyonRun-v0", {"max_steps": 10})
+    policy = GuardianPolicy.from_pretrained(name, write_saliency=False)
+    summary = json.loads((REPO / "guardian_policy" / "pretrained" / name / "training_summary.json").read_text())
+    test = summary.get("test_closed_loop")
+    assert test is not None, f"{name} ships without its held-out evaluation"
+    first = test["per_episode"][0]
+    env = make_eval_env("guardian_policy/CanyonRun-v0", {"mode": "regular"})
     try:
-        record = fly(NetworkPilot(policy, observation_key="raycast"), env, seed=0)
+        record = fly(NetworkPilot(policy, observation_key="raycast"), env, seed=first["seed"])
     finally:
         env.close()
-    assert record["steps"] >= 1 and np.isfinite(record["reward"])
+    assert (record["steps"], record["crash"], record["caught"]) == (first["steps"], first["crash"], first["caught"])
+    assert record["reward"] == pytest.approx(first["reward"], abs=1e-9)

@@ -1,11 +1,12 @@
-"""Environments: CanyonRun (JSBSim fixed-wing canyon flight).
+"""Environments: CanyonRun (JSBSim fixed-wing canyon flight), ForestTarget (RotorPy quadrotor).
 
-Importing this package registers the gymnasium ids below; nothing heavy (JSBSim, trimesh,
-Embree) is imported until an env is made.
+Importing this package registers the gymnasium ids below; nothing heavy (JSBSim, RotorPy,
+trimesh, Embree) is imported until an env is made.
 
 | id | class |
 |---|---|
 | ``guardian_policy/CanyonRun-v0`` | :class:`guardian_policy.envs.canyon.canyon_run.CanyonRunEnv` |
+| ``guardian_policy/ForestTarget-v0`` | :class:`guardian_policy.envs.forest.forest_target.ForestTargetEnv` |
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 CANYON_RUN_ID = "guardian_policy/CanyonRun-v0"
+FOREST_TARGET_ID = "guardian_policy/ForestTarget-v0"
 
 
 def register_envs() -> None:
@@ -23,8 +25,14 @@ def register_envs() -> None:
             entry_point="guardian_policy.envs.canyon.canyon_run:CanyonRunEnv",
             disable_env_checker=False,
         )
+    if FOREST_TARGET_ID not in gym.registry:
+        gym.register(
+            id=FOREST_TARGET_ID,
+            entry_point="guardian_policy.envs.forest.forest_target:ForestTargetEnv",
+            disable_env_checker=False,
+        )
 
 
 register_envs()
 
-__all__ = ["CANYON_RUN_ID", "register_envs"]
+__all__ = ["CANYON_RUN_ID", "FOREST_TARGET_ID", "register_envs"]

@@ -74,7 +74,7 @@ class TuningConfig:
 
     first_seed: int = 3000
     rounds: int = 5
-    d_f: list[float] = field(default_factory=lambda: [0.1, 0.15, 0.2, 0.3])
+    d_f: list[float] = field(default_factory=lambda: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5])
     ttc_threshold_s: list[float] = field(default_factory=lambda: [1.5, 2.5, 3.5, 5.0])
     blend_alpha: list[float] = field(default_factory=lambda: [0.25, 0.5, 0.75])
     intervention_cost: float = 0.5
@@ -153,6 +153,8 @@ class ExperimentConfig:
     sweep: SweepConfig = field(default_factory=SweepConfig)
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
     video: VideoConfig = field(default_factory=VideoConfig)
+    tuning_table: str | None = None
+    """The ``tuning.json`` that chose the recipe's gating values, copied into the results."""
     out: str = "outputs/experiment"
     workers: int = 1
     """Processes flying cells (condition x profile) in parallel."""

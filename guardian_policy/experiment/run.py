@@ -286,7 +286,7 @@ def run_experiment(cfg: ExperimentConfig, command: str | None = None) -> dict[st
     trace = flown[traced][1] if traced is not None else None
     analysis = attention_analysis_or_none(cfg, out)
     extra: dict[str, Any] = {
-        "tuning": tuning or {"chosen": "from the recipe", "gating": dataclasses.asdict(gating)},
+        "tuning": tuning or _recipe_tuning(cfg, gating),
         "paper_protocol": paper_protocol(records, cfg.paper_first_seed, cfg.paper_rounds),
         "attention_analysis": analysis,
         "wall_s": None,
@@ -300,6 +300,15 @@ def run_experiment(cfg: ExperimentConfig, command: str | None = None) -> dict[st
     if cfg.plots:
         write_plots(results, out, trace, gating, analysis)
     return results
+
+
+def _recipe_tuning(cfg: ExperimentConfig, gating: GatingConfig) -> dict[str, Any]:
+    """The tuning table behind the recipe's values (``tuning_table``), or just the values."""
+    if cfg.tuning_table and Path(cfg.tuning_table).is_file():
+        table = json.loads(Path(cfg.tuning_table).read_text())
+        table["source"] = cfg.tuning_table
+        return table
+    return {"chosen": "from the recipe", "gating": dataclasses.asdict(gating)}
 
 
 def paper_protocol(records: list[dict], first_seed: int, rounds: int) -> dict[str, Any]:

@@ -104,13 +104,19 @@ def export_pretrained(
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """CLI: ``python -m guardian_policy.training.export RUN_DIR NAME [--which last]``."""
+    """CLI: ``python -m guardian_policy.training.export RUN_DIR NAME [--which last] [--test-json F]``."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run_dir")
     ap.add_argument("name")
     ap.add_argument("--which", default="best", choices=["best", "last"])
+    ap.add_argument("--test-json", default=None,
+                    help="held-out evaluation to store as test_closed_loop (the --json of "
+                         "python -m guardian_policy.training.evaluation)")
     args = ap.parse_args(argv)
-    out = export_pretrained(args.run_dir, args.name, which=args.which)
+    extra = None
+    if args.test_json:
+        extra = {"test_closed_loop": json.loads(Path(args.test_json).read_text())}
+    out = export_pretrained(args.run_dir, args.name, which=args.which, extra=extra)
     print(out)
     return out
 
