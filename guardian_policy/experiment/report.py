@@ -59,7 +59,7 @@ def _condition_table(results: Mapping[str, Any]) -> list[str]:
     tests = results.get("tests") or {}
     paper = results.get("paper") or PAPER
     header = ["condition", "episodes", "reward (mean ± std)", "risk level [95% CI]",
-              "waypoints", "intervention rate", "authority kept", "lead time median (s)",
+              "waypoints", "intervention rate", "guardian share", "authority kept", "lead time median (s)",
               "p_risk", "p_reward"]
     rows = []
     for name in condition_order(conds):
@@ -72,7 +72,7 @@ def _condition_table(results: Mapping[str, Any]) -> list[str]:
             f"{_num(c.get('reward_mean'))} ± {_num(c.get('reward_std'))}",
             _pct(c.get("risk_level")) + _ci(c.get("risk_ci")),
             _pct(c.get("waypoints_mean")), _pct(c.get("intervention_rate")),
-            _num(c.get("authority_kept")), lead, _p(t.get("p_risk")), _p(t.get("p_reward")),
+            _pct(c.get("guardian_share")), _num(c.get("authority_kept")), lead, _p(t.get("p_risk")), _p(t.get("p_reward")),
         ])
     for label, key, p_risk in (("paper: human", "pilot_alone", None),
                                ("paper: with guardian", "attention_gated_gaze",
@@ -80,7 +80,7 @@ def _condition_table(results: Mapping[str, Any]) -> list[str]:
         ref = paper.get(key) or {}
         rows.append([label, _DASH,
                      f"{_num(ref.get('reward_mean'), '.2f')} ± {_num(ref.get('reward_std'), '.2f')}",
-                     _pct(ref.get("risk_level")), _DASH, _DASH, _DASH, _DASH, _p(p_risk), _DASH])
+                     _pct(ref.get("risk_level")), _DASH, _DASH, _DASH, _DASH, _DASH, _p(p_risk), _DASH])
     return _table(header, rows)
 
 
@@ -116,8 +116,10 @@ _LEGEND = """\
   this is the paper's failure rate within the same flying distance. Bracket: percentile
   bootstrap 95% interval.
 - **waypoints**: mean fraction of the course's waypoints caught.
-- **intervention rate**: fraction of control steps with the guardian intervening
-  (I = 1), steps-weighted over flights.
+- **intervention rate**: fraction of control steps on which the guardian holds the
+  majority of the authority (for the hard switch: I = 1), steps-weighted over flights.
+- **guardian share**: steps-weighted mean of the guardian's share of the applied control,
+  ``I Q_G / (Q_h + I Q_G)`` (a linear blend holds ``alpha`` at every step).
 - **authority kept**: steps-weighted mean |u − u_R| per action component, the distance
   between applied and pilot control; lower = more pilot authority.
 - **lead time median**: over the flights where the pilot alone crashed at t_c, the median

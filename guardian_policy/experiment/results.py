@@ -19,7 +19,9 @@ key                        type              meaning
 ``crash_time_s``           float | null      simulated time of the crash; required when crashed
 ``steps``                  int               control steps flown (weights the rates below)
 ``caught``, ``total``      int               waypoints caught / waypoints on the course
-``intervention_rate``      float | null      fraction of steps with I = 1
+``intervention_rate``      float | null      fraction of steps with I = 1 (the guardian holds
+                                             the majority of the authority)
+``guardian_share``         float | null      mean guardian share of the applied control
 ``authority_kept``         float | null      mean ``|u - u_R|`` per action component (0 = pilot
                                              fully in control)
 ``intervention_onsets_s``  list[float]       times at which I switched 0 -> 1
@@ -47,6 +49,7 @@ identified by ``(condition, profile, seed)`` (plus ``d_f`` in the sweep).
           "risk_level": float, "risk_ci": [lo, hi],       # crash fraction (paper's "risk level":
                                                           # failures within the same distance)
           "waypoints_mean": float,                        # mean of caught / total
+          "guardian_share": float,                        # steps-weighted mean of the records'
           "intervention_rate": float,                     # steps-weighted mean of the records'
           "authority_kept": float,                        # steps-weighted mean of the records'
           "lead_time_mean": float, "lead_time_median": float,   # seconds, see below

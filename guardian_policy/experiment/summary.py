@@ -189,6 +189,7 @@ def _condition_figures(records: Sequence[Mapping[str, Any]], n_boot: int,
         "risk_ci": list(bootstrap_ci(crashes, np.mean, n_boot=n_boot, seed=seed)),
         "waypoints_mean": _waypoint_fraction(records),
         "intervention_rate": _steps_weighted(records, "intervention_rate"),
+        "guardian_share": _steps_weighted(records, "guardian_share"),
         "authority_kept": _steps_weighted(records, "authority_kept"),
     }
 
