@@ -52,6 +52,7 @@ sweep:
 analysis:
   seeds: [0, 1]
   every: 5
+  max_waypoint_px: 60
   radius_px: 3.0
   noise_std: 0.05
   noise_draws: 4

@@ -30,7 +30,8 @@ METRICS = ("mass_near_waypoint", "entropy", "stability")
 
 def collect_frames(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
     """Observations (N, 3, H, W) and state vectors (N, S) of the expert's flights with a
-    waypoint in view (ray-image channel 1), every ``analysis.every``-th such frame."""
+    waypoint in view (ray-image channel 1, at most ``analysis.max_waypoint_px`` pixels of it),
+    every ``analysis.every``-th such frame."""
     from guardian_policy.experiment.runner import make_env
     from guardian_policy.pilots import make_expert
 
@@ -44,7 +45,7 @@ def collect_frames(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
             expert.reset(int(seed))
             k, done = 0, False
             while not done:
-                if (obs["raycast"][1] > 0.5).any():
+                if 0 < int((obs["raycast"][1] > 0.5).sum()) <= a.max_waypoint_px:
                     if k % a.every == 0:
                         images.append(obs["raycast"].copy())
                         states.append(obs["state"].copy())
@@ -111,10 +112,8 @@ def compare_saliency(cfg: ExperimentConfig, out: Path) -> dict[str, Any]:
         diff = x[ok] - y[ok]
         p = float(wilcoxon(x[ok], y[ok]).pvalue) if ok.sum() >= 2 and np.any(diff != 0) else None
         result[metric] = {"cfc": _figures(x), "lstm": _figures(y), "p_wilcoxon": p}
-    # examples: frames spread over the set, preferring large waypoint areas (the paper's "approach")
-    area = mask.reshape(len(mask), -1).sum(1)
-    order = np.argsort(-area, kind="stable")[: max(a.examples * 4, a.examples)]
-    picks = sorted(order[np.linspace(0, len(order) - 1, min(a.examples, len(order))).astype(int)])
+    # examples: evenly spread over the frames (approaches of several waypoints)
+    picks = sorted(set(np.linspace(0, len(images) - 1, min(a.examples, len(images))).astype(int).tolist()))
     if cfg.plots and picks:
         plot_saliency_pairs([{"observation": images[i], "cfc": maps["cfc"][i], "lstm": maps["lstm"][i],
                               "title": f"#{i}: {per_frame['cfc']['mass_near_waypoint'][i]:.2f} / "

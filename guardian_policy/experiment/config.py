@@ -97,6 +97,9 @@ class AnalysisConfig:
     """Expert flights whose frames with a visible waypoint are analysed."""
     every: int = 5
     """Take every this many frames."""
+    max_waypoint_px: int = 60
+    """Frames where the waypoint covers more pixels (about 10% of the 19x33 image: the aircraft
+    is about to fly through it) are left out: any map would score near 1 on them."""
     radius_px: float = 3.0
     """Saliency mass counted within this many pixels of the waypoint's pixels."""
     noise_std: float = 0.05
