@@ -8,10 +8,6 @@ from typing import Any
 
 from guardian_policy.experiment.summary import CONDITIONS
 
-PER_PROFILE = tuple(c for c in CONDITIONS if c != "guardian_alone")
-"""Conditions flown once per pilot profile (the guardian alone has no pilot)."""
-GATED = ("attention_gated_gaze", "attention_gated_saliency", "linear_blend", "risk_filter", "random_gating")
-
 
 @dataclass
 class GatingConfig:

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from guardian_policy.experiment.config import PER_PROFILE, ExperimentConfig, GatingConfig
+from guardian_policy.experiment.config import ExperimentConfig, GatingConfig
 from guardian_policy.experiment.runner import NO_PROFILE, Cell, fly_cell
 from guardian_policy.utils.recipes import RecipeError, parse_recipe
 
@@ -381,4 +381,4 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["PER_PROFILE", "main", "plan", "run_cells", "run_experiment", "tune"]
+__all__ = ["main", "plan", "run_cells", "run_experiment", "tune"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -89,7 +89,6 @@ class Models:
 
     guardian: GuardianPolicy
     f_R: GuardianPolicy | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 _MODELS: dict[tuple[str, str | None], Models] = {}
