@@ -5,7 +5,6 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import guardian_policy.envs  # noqa: F401  (registers the ids)
 from guardian_policy.envs import CANYON_RUN_ID, register_envs
@@ -122,25 +121,9 @@ def test_truncates_at_flight_distance():
     assert info["distance"] >= 300.0 and not info["crash"]
 
 
-def test_check_env(monkeypatch):
-    # gymnasium's determinism check compares step infos with np.allclose, which has
-    # NaN != NaN, and info["gaze_targets"] is NaN for points out of view or absent (the
-    # threat is NaN at the check's first step: no obstacle within max_range).
-    # Run every check unchanged, with NaN == NaN in that comparison.
-    from gymnasium.utils import env_checker
-
-    original = env_checker.data_equivalence
-
-    def nan_aware(a, b, exact=False):
-        if (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype
-                and a.shape == b.shape and a.dtype.kind == "f"):
-            if exact:
-                return bool(np.array_equal(a, b, equal_nan=True))
-            return bool(np.allclose(a, b, rtol=1e-5, atol=1e-5, equal_nan=True))
-        return original(a, b, exact)
-
-    monkeypatch.setattr(env_checker, "data_equivalence", nan_aware)
-    check_env(CanyonRunEnv(**SHORT), skip_render_check=True)
+def test_check_env(nan_aware_check_env):
+    # info["gaze_targets"] is NaN for points out of view: the fixture compares NaN == NaN
+    nan_aware_check_env(CanyonRunEnv(**SHORT), skip_render_check=True)
 
 
 def test_infos_are_deterministic_nan_included():

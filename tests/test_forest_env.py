@@ -7,7 +7,6 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import guardian_policy.envs  # noqa: F401  (registers the ids)
 from guardian_policy.envs import FOREST_TARGET_ID, register_envs
@@ -67,23 +66,9 @@ def test_registration_spaces_and_info():
     small.close()
 
 
-def test_check_env(monkeypatch):
-    # gymnasium's determinism check compares infos with np.allclose (NaN != NaN) and
-    # info["gaze_targets"] is NaN for points out of view: NaN == NaN in that comparison.
-    from gymnasium.utils import env_checker
-
-    original = env_checker.data_equivalence
-
-    def nan_aware(a, b, exact=False):
-        if (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype
-                and a.shape == b.shape and a.dtype.kind == "f"):
-            if exact:
-                return bool(np.array_equal(a, b, equal_nan=True))
-            return bool(np.allclose(a, b, rtol=1e-5, atol=1e-5, equal_nan=True))
-        return original(a, b, exact)
-
-    monkeypatch.setattr(env_checker, "data_equivalence", nan_aware)
-    check_env(ForestTargetEnv(**SMALL), skip_render_check=True)
+def test_check_env(nan_aware_check_env):
+    # info["gaze_targets"] is NaN for points out of view: the fixture compares NaN == NaN
+    nan_aware_check_env(ForestTargetEnv(**SMALL), skip_render_check=True)
 
 
 def test_same_seed_same_actions_bit_identical_even_after_other_episodes():

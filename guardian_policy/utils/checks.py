@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 
 
@@ -93,3 +94,18 @@ def check_range(name: str, value: float, low: float | None = None, high: float |
     if high is not None and v > high:
         raise ValueError(f"{name} must be at most {high}. Got {value}.")
     return v
+
+
+def check_action(action: object, names: Sequence[str]) -> np.ndarray:
+    """An env action as a float64 array of ``len(names)`` finite entries.
+
+    Raises:
+        ValueError: the shape is not ``(len(names),)`` or an entry is NaN/inf.
+    """
+
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (len(names),):
+        raise ValueError(f"action must have shape ({len(names)},) = ({', '.join(names)}). Got shape {a.shape}.")
+    if not np.isfinite(a).all():
+        raise ValueError(f"action must be finite. Got {a.tolist()}.")
+    return a

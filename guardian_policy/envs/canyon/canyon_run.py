@@ -19,6 +19,7 @@ from guardian_policy.envs.canyon.world import (
     OBSTACLE_NONE,
     CanyonWorld,
 )
+from guardian_policy.utils.checks import check_action
 
 WAYPOINT_REWARD = 0.5
 STEP_REWARD = 0.0001
@@ -308,11 +309,7 @@ class CanyonRunEnv(gym.Env):
                                                 dict[str, Any]]:
         if self.world is None:
             raise RuntimeError("CanyonRunEnv.reset must be called before step().")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,) = (roll, pitch). Got shape {a.shape}.")
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite. Got {a.tolist()}.")
+        a = check_action(action, ("roll", "pitch"))
         roll, pitch = min(max(a[0], -1.0), 1.0), min(max(a[1], -1.0), 1.0)
         ac = self.aircraft
         p_prev = ac.position

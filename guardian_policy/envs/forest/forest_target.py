@@ -14,6 +14,7 @@ from guardian_policy.envs.forest.camera import Camera, Lighting, camera_rotation
 from guardian_policy.envs.forest.drone import VEHICLES, Drone
 from guardian_policy.envs.forest.mesh import scene_mesh
 from guardian_policy.envs.forest.world import N_STARTS, SEASONS, ForestWorld
+from guardian_policy.utils.checks import check_action
 
 PROGRESS_REWARD = 1.0  # per metre of horizontal distance to the chair closed
 SUCCESS_REWARD = 10.0
@@ -337,12 +338,7 @@ class ForestTargetEnv(gym.Env):
                                                 dict[str, Any]]:
         if self.world is None:
             raise RuntimeError("ForestTargetEnv.reset must be called before step().")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (4,):
-            raise ValueError("action must have shape (4,) = (forward, right, up, yaw_rate). "
-                             f"Got shape {a.shape}.")
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite. Got {a.tolist()}.")
+        a = check_action(action, ("forward", "right", "up", "yaw_rate"))
         cmd = np.clip(a, -1.0, 1.0) * self._scale
         v_heading = np.array([cmd[0], -cmd[1], cmd[2]])  # (forward, left, up)
         yaw_rate = -float(cmd[3])  # counter-clockwise positive
