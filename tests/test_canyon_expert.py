@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
-from guardian_policy.envs.canyon.expert import CanyonExpert
+from guardian_policy.envs.canyon.expert import _LEVELS, _SPACING, CanyonExpert
 from guardian_policy.envs.canyon.world import MODES, CanyonWorld
 
 
@@ -56,3 +58,30 @@ def test_evaluate_expert_summarizes_its_flights():
     assert res["crash_rate"] == sum(r["crash"] for r in rows) / 2
     assert res["waypoint_fraction"] == sum(r["caught"] for r in rows) / sum(r["total"] for r in rows)
     assert res["mean_reward"] == sum(r["reward"] for r in rows) / 2
+
+
+def _half_width_reference(info: dict, ds: float, h: float) -> float:
+    """One point: linear between the profiles along the canyon, then np.interp over the levels."""
+    prof, depth = info["half_width_ahead"], info["depth_ahead"]
+    k = min(max(ds / _SPACING - 1.0, 0.0), len(prof) - 1.0)
+    i = min(int(k), len(prof) - 2)
+    t = k - i
+    row = prof[i] + t * (prof[i + 1] - prof[i])
+    return float(np.interp(h / (depth[i] + t * (depth[i + 1] - depth[i])), _LEVELS, row))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(2, 12), st.integers(0, 2**32 - 1))
+def test_vectorized_half_widths_equal_np_interp_exactly(n_profiles, seed):
+    rng = np.random.default_rng(seed)
+    info = {"half_width_ahead": rng.uniform(20.0, 200.0, (n_profiles, len(_LEVELS))),
+            "depth_ahead": rng.uniform(50.0, 300.0, n_profiles)}
+    ds = rng.uniform(-50.0, _SPACING * (n_profiles + 2), 16)
+    ds[:3] = 0.0, _SPACING, _SPACING * n_profiles  # before the first, on it, on the last profile
+    h = rng.uniform(-20.0, 350.0, 16)
+    h[3], h[4] = 0.0, info["depth_ahead"][0]  # on the floor and on the rim: the levels' ends
+    got = CanyonExpert._half_widths(info, ds, h)
+    want = [_half_width_reference(info, a, b) for a, b in zip(ds, h, strict=True)]
+    np.testing.assert_array_equal(got, want)
+    assert CanyonExpert._half_widths(info, ds[5], h[5:8]).tolist() == [
+        _half_width_reference(info, ds[5], b) for b in h[5:8]]

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import trimesh
 
 from guardian_policy.envs.canyon.raycast import (
@@ -101,3 +103,62 @@ def test_point_on_a_ray_projects_to_that_pixel_center(attitude):
     up = pos + 100.0 * (rot[:, 0] - 1.2 * rot[:, 2])  # 50 deg above the nose
     assert np.isnan(project_to_image(np.stack([back, side, up]), pos, *attitude, fov,
                                      rows, cols)).all()
+
+
+def _brute_force_image(caster: RayCaster, terrain: trimesh.Trimesh, obstacle: trimesh.Trimesh,
+                       pos: np.ndarray, rot: np.ndarray, waypoints: np.ndarray,
+                       radius: float) -> np.ndarray:
+    """The module docstring's image, ray by ray and sphere by sphere, in float64 with a
+    Moller-Trumbore triangle test (no Embree) and no culling."""
+    dirs = caster.dirs_body @ rot.T
+    n = len(dirs)
+    t_mesh = np.full(n, np.inf)
+    obstacle_first = np.zeros(n, bool)
+    for k, mesh in enumerate((terrain, obstacle)):
+        for a, b, c in mesh.vertices[mesh.faces]:
+            e1, e2 = b - a, c - a
+            pvec = np.cross(dirs, e2)
+            det = pvec @ e1
+            with np.errstate(all="ignore"):  # parallel rays: det = 0, masked below
+                inv = 1.0 / det
+                u = ((pos - a) @ pvec.T) * inv
+                qvec = np.cross(pos - a, e1)
+                v = (dirs @ qvec) * inv
+                t = (e2 @ qvec) * inv
+            hit = (np.abs(det) > 1e-12) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+            nearer = hit & (t < t_mesh)
+            t_mesh[nearer], obstacle_first[nearer] = t[nearer], k == 1
+    t_wp = np.full(n, np.inf)
+    for i, d in enumerate(dirs):
+        for c in waypoints:
+            oc = c - pos
+            b = d @ oc
+            disc = b * b - (oc @ oc - radius * radius)
+            if disc >= 0 and b - math.sqrt(disc) > 0:
+                t_wp[i] = min(t_wp[i], b - math.sqrt(disc))
+    t_mesh[t_mesh >= caster.max_range] = np.inf
+    t_wp[t_wp >= caster.max_range] = np.inf
+    t = np.minimum(t_mesh, t_wp)
+    img = np.stack([np.where(t < caster.max_range, 1.0 - t / caster.max_range, 0.0),
+                    t_wp < t_mesh, obstacle_first & (t_mesh <= t_wp)])
+    return img.reshape(3, caster.rows, caster.cols)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(-0.6, 0.6), st.floats(-0.3, 0.3), st.floats(1.2, 1.9),
+       st.lists(st.tuples(st.floats(30.0, 700.0), st.floats(-300.0, 300.0),
+                          st.floats(-150.0, 150.0)), max_size=5))
+def test_image_equals_a_ray_by_ray_reference(roll, pitch, heading, wps):
+    """The culled, float32 fast path against the brute force: waypoints anywhere (behind,
+    overlapping, beyond range, in front of or behind the wall and the obstacle)."""
+    terrain = _wall(500.0)
+    obstacle = trimesh.creation.box((20.0, 80.0, 60.0))
+    obstacle.apply_translation((250.0, 30.0, 0.0))
+    caster = RayCaster(7, 11, 120.0, 60.0, max_range=800.0)
+    caster.set_scene(EmbreeScene(terrain, obstacle))
+    pos, rot = np.array([0.0, 5.0, -3.0]), body_to_world(roll, pitch, heading)
+    waypoints = np.array(wps, dtype=np.float64).reshape(-1, 3)
+    img = caster.image(pos, rot, waypoints, 25.0)
+    ref = _brute_force_image(caster, terrain, obstacle, pos, rot, waypoints, 25.0)
+    np.testing.assert_array_equal(img[1:], ref[1:])
+    np.testing.assert_allclose(img[0], ref[0], atol=2e-5)

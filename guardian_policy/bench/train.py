@@ -30,17 +30,18 @@ def _step_fn(head: str, batch: dict[str, Any]):
     from guardian_policy.policies import GuardianConfig, GuardianPolicy
     from guardian_policy.training.augment import augment_images
     from guardian_policy.training.config import AugmentConfig
-    from guardian_policy.training.loop import BehaviourCloning, loss_mask, masked_mse
+    from guardian_policy.training.loop import BehaviourCloning, loss_mask
 
     torch.manual_seed(0)
-    model = BehaviourCloning(GuardianPolicy(GuardianConfig(head=head), write_saliency=False))
+    policy = GuardianPolicy(GuardianConfig(head=head), write_saliency=False)
+    model = BehaviourCloning(policy)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
     aug, gen = AugmentConfig(), torch.Generator().manual_seed(0)
     mask = loss_mask(batch, 4)
 
     def step() -> None:
         obs = augment_images(batch["observation"], aug, gen)
-        loss = masked_mse(model(obs, batch["is_init"][..., 0]), batch["action"], mask)
+        loss = policy.action_loss(model(obs, batch["is_init"][..., 0]), batch["action"], mask)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

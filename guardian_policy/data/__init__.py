@@ -6,7 +6,9 @@ features in :mod:`~guardian_policy.data.features`, pilots by name in
 :mod:`~guardian_policy.data.augment`, parallel workers and merging in
 :mod:`~guardian_policy.data.parallel`.
 
-Loading for behaviour cloning: :mod:`~guardian_policy.data.loading`.
+Loading for behaviour cloning: :mod:`~guardian_policy.data.loading`. Image streams stored
+as video (``dataset.video``, e.g. ``recipes/record_forest_expert.yaml``): codec, PyAV
+decoding and PSNR in :mod:`~guardian_policy.data.video`.
 
 Nothing here touches the hub: ``HF_HUB_OFFLINE`` defaults to 1 before LeRobot is imported.
 """

@@ -6,7 +6,9 @@ from perturbed states; we do it inside the recorded flight, two ways:
 
 - ``mode="action"`` (any env): now and then, for ``min_steps..max_steps`` steps, the
   action sent to the env is replaced by a held random stick deflection (uniform in
-  ``[-magnitude, magnitude]`` per axis) instead of the pilot's. The pilot is still asked
+  ``[-magnitude, magnitude]`` per axis, or ``[-axis_magnitude[i], axis_magnitude[i]]``
+  on axis ``i``: a drone's forward, lateral, vertical and yaw commands need different
+  sizes) instead of the pilot's. The pilot is still asked
   for its action at every frame and that is the recorded label (``action``), so the
   dataset holds the pilot's corrective action on states off its own path (DAgger-style
   relabelling). ``action.applied`` holds what really flew, ``perturbed`` flags the frames.
@@ -53,6 +55,9 @@ class AugmentConfig:
     """Longest burst (steps)."""
     magnitude: float = 0.7
     """``mode="action"``: largest stick deflection per axis, in action units."""
+    axis_magnitude: list[float] | None = None
+    """``mode="action"``: largest deflection of each action axis (A,), replacing
+    ``magnitude``; null: ``magnitude`` on every axis."""
     position_m: float = 15.0
     """``mode="state"``: largest position offset (m)."""
     heading_deg: float = 10.0
@@ -82,6 +87,13 @@ class AugmentConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"augment.{name} must be a non-negative number. Got {v}.")
+        if self.axis_magnitude is not None and not all(
+            isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in self.axis_magnitude
+        ):
+            raise ValueError(
+                "augment.axis_magnitude must be null or a list of non-negative numbers (one per "
+                f"action axis). Got {self.axis_magnitude!r}."
+            )
 
 
 class Perturber:
@@ -105,6 +117,15 @@ class Perturber:
         self.config = config
         self.low = np.asarray(action_low, dtype=np.float32)
         self.high = np.asarray(action_high, dtype=np.float32)
+        if config.axis_magnitude is None:
+            self.magnitude = np.full(self.low.shape, config.magnitude, dtype=np.float64)
+        elif len(config.axis_magnitude) == self.low.size:
+            self.magnitude = np.asarray(config.axis_magnitude, dtype=np.float64)
+        else:
+            raise ValueError(
+                f"augment.axis_magnitude must have {self.low.size} entries (the action size). "
+                f"Got {config.axis_magnitude!r}."
+            )
         self._hook = None
         if config.enabled and config.mode == "state":
             core = getattr(env, "unwrapped", env)
@@ -159,8 +180,8 @@ class Perturber:
             if cfg.mode == "policy":
                 pass
             elif cfg.mode == "action":
-                m = cfg.magnitude
-                held = self.rng.uniform(-m, m, size=label.shape)
+                m = self.magnitude
+                held = self.rng.uniform(-m, m)
                 self._held = np.clip(held, self.low, self.high).astype(np.float32)
             else:
                 self._hook(

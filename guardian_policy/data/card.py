@@ -26,6 +26,7 @@ def dataset_card(root: str | Path, command: str, title: str | None = None) -> st
     fps = info["fps"]
     frames = info["total_frames"]
     crashes = sum(e["crash"] for e in episodes)
+    image_key = rec.get("config", {}).get("env", {}).get("image_key", "raycast")
     lines = [
         f"# {title or root.name}",
         "",
@@ -59,30 +60,52 @@ def dataset_card(root: str | Path, command: str, title: str | None = None) -> st
             f"| `{name}` | {ft['dtype']} | {tuple(ft['shape'])} | "
             f"{', '.join(map(str, names)) if isinstance(names, list) else ''} |"
         )
+    videos = [k for k, ft in info["features"].items() if ft["dtype"] == "video"]
+    if videos:
+        codec = info["features"][videos[0]].get("info", {}).get("video.codec", "?")
+        storage = (
+            f"The image feature is video ({codec}, 8 bits, lossy; decode it with PyAV: "
+            "`video_backend='pyav'`); `guardian_policy.data.video` states the measured PSNR. "
+        )
+    else:
+        storage = (
+            f"The image feature is 8-bit PNG: within {IMAGE_QUANTIZATION:.5f} (0.5/255) of the "
+            "recorded float image. "
+        )
+    if any(k.startswith("observation.") and ft["dtype"] == "float32" and len(ft["shape"]) == 3
+           for k, ft in info["features"].items()):
+        storage += "The float32 copy reads back exactly. "
     lines += [
         "",
-        f"The image feature is 8-bit PNG: within {IMAGE_QUANTIZATION:.5f} (0.5/255) of the "
-        "recorded float image, whose float32 copy reads back exactly. `action` is the label "
+        storage + "`action` is the label "
         "(the pilot's action at that observation), `action.applied` what flew the aircraft; "
         "they differ on `perturbed` frames (closed-loop augmentation).",
         "",
         "## Episodes",
         "",
-        "| episode | seed | frames | crash | cause | waypoints |",
-        "|---|---|---|---|---|---|",
+    ]
+    # reset options (e.g. ForestTarget's start point and season) only where recorded
+    with_options = any(e.get("options") for e in episodes)
+    extra = " success | reset options |" if with_options else ""
+    lines += [
+        "| episode | seed | frames | crash | cause | waypoints |" + extra,
+        "|---|---|---|---|---|---|" + ("---|---|" if with_options else ""),
     ]
     for e in episodes:
-        lines.append(
+        row = (
             f"| {e['episode_index']} | {e['seed']} | {e['length']} | {e['crash']} | "
             f"{e['crash_cause']} | {e['waypoints_caught']} |"
         )
+        if with_options:
+            row += f" {e.get('success', '')} | {e.get('options') or ''} |"
+        lines.append(row)
     lines += [
         "",
         "## Loading",
         "",
         "```python",
         "from guardian_policy.data import SequenceDataset, make_dataloader, split_episodes",
-        f"ds = SequenceDataset({str(root)!r}, 32)   # windows of T = 32 frames",
+        f"ds = SequenceDataset({str(root)!r}, 32, image_name={image_key!r})   # windows of T = 32",
         "loader = make_dataloader(ds, batch_size=16, seed=0)",
         "```",
         "",

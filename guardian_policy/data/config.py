@@ -7,6 +7,7 @@ from typing import Any
 
 from guardian_policy.data.augment import AugmentConfig
 from guardian_policy.data.features import DEFAULT_TASK
+from guardian_policy.data.video import DEFAULT_VCODEC
 
 
 @dataclass
@@ -23,6 +24,13 @@ class EnvConfig:
     """The state vector entry, or null for none."""
     state_names: list[str] | None = None
     """Names of the state entries (stored as LeRobot ``names``)."""
+    action_names: list[str] | None = None
+    """Names of the action entries (LeRobot ``names``); null: ``features.ACTION_NAMES`` by
+    env id, else none."""
+    reset_options: list[dict[str, Any]] | None = None
+    """``options`` of ``env.reset``: the episode of seed ``s`` gets entry
+    ``(s - seed) % len`` (a schedule, e.g. ForestTarget's start points and seasons); null:
+    none. Stored per episode in ``meta/guardian_episodes.jsonl``."""
     fps: int | None = None
     """Control rate (Hz) written as the dataset's fps; null reads ``env.metadata["render_fps"]``."""
 
@@ -53,6 +61,11 @@ class DatasetConfig:
     """LeRobot robot_type (e.g. the aircraft model)."""
     float_copy: bool = True
     """Also store the image as lossless float32 (8-bit images resolve 1/255)."""
+    video: bool = False
+    """Store the image feature as video (LeRobot ``"video"`` dtype, one MP4 stream) instead
+    of 8-bit PNGs; see :mod:`guardian_policy.data.video`."""
+    vcodec: str = DEFAULT_VCODEC
+    """Video encoder (LeRobot ``vcodec``) when ``video``."""
     overwrite: bool = False
     """Delete an existing ``root`` first."""
 
@@ -84,5 +97,12 @@ class RecordConfig:
             raise ValueError(f"workers must be a positive integer. Got {self.workers}.")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer or null. Got {self.max_steps}.")
+        if self.env.reset_options is not None and (
+            not self.env.reset_options or not all(isinstance(o, dict) for o in self.env.reset_options)
+        ):
+            raise ValueError(
+                "env.reset_options must be null or a non-empty list of dicts (reset options). "
+                f"Got {self.env.reset_options!r}."
+            )
         if self.env.fps is not None and self.env.fps < 1:
             raise ValueError(f"env.fps must be a positive integer or null. Got {self.env.fps}.")

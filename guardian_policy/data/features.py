@@ -6,7 +6,7 @@ label and the applied action of that step, and what the step did:
 =============================  ===========  ===============  ================================
 feature                        dtype        shape            meaning
 =============================  ===========  ===============  ================================
-``observation.images.raycast`` image        (C, H, W)        the image, 8 bits (LeRobot viewer)
+``observation.images.raycast`` image/video  (C, H, W)        the image, 8 bits (LeRobot viewer)
 ``observation.raycast``        float32      (C, H, W)        the same image, lossless float copy
 ``observation.state``          float32      (S,)             the env's state vector (optional)
 ``observation.gaze``           float32      (3,)             pilot gaze ``(x, y, valid)``
@@ -24,7 +24,13 @@ feature                        dtype        shape            meaning
 
 Gaze is in normalized image coordinates, origin top-left; ``valid = 0`` (and x = y = 0)
 where the pilot has no gaze. The image name follows the env's observation key
-(``raycast`` for CanyonRun).
+(``raycast`` for CanyonRun, ``image`` for ForestTarget). Action names come from the
+recipe (``env.action_names``) or, by env id, from :data:`ACTION_NAMES`.
+
+The image feature is an 8-bit PNG per frame (dtype ``image``) or, with ``video=True``, a
+frame of the episode's MP4 stream (dtype ``video``, lossy: see
+:mod:`guardian_policy.data.video` for the codec and its PSNR). Both are written from the
+same rounded uint8 image.
 
 Quantization: LeRobot stores image features as 8-bit PNG. We round (LeRobot itself
 truncates floats), so ``|read - recorded| <= 0.5 / 255`` on every pixel of the image
@@ -55,6 +61,11 @@ REWARD = "next.reward"
 DONE = "next.done"
 FLAGS = ("crash", "waypoint_caught", "intervention", "perturbed")
 DEFAULT_TASK = "Fly down the canyon, catch the waypoints, avoid walls and obstacles."
+ACTION_NAMES: dict[str, tuple[str, ...]] = {
+    "guardian_policy/CanyonRun-v0": ("roll", "pitch"),
+    "guardian_policy/ForestTarget-v0": ("vx", "vy", "vz", "yaw_rate"),
+}
+"""env id -> names of its action entries (the envs' docstrings define them)."""
 
 
 def image_feature_key(name: str) -> str:
@@ -78,7 +89,9 @@ def make_features(
     image_key: str,
     state_key: str | None = "state",
     state_names: list[str] | None = None,
+    action_names: list[str] | tuple[str, ...] | None = None,
     float_copy: bool = True,
+    video: bool = False,
 ) -> dict[str, dict]:
     """LeRobot ``features`` for recording an env with a Dict observation.
 
@@ -89,7 +102,9 @@ def make_features(
         image_key: name of the image in the observation.
         state_key: name of the state vector, or None to record none.
         state_names: names of the state entries (LeRobot ``names``), or None.
+        action_names: names of the action entries (A,), or None.
         float_copy: add the lossless float32 copy ``observation.<image_key>``.
+        video: store the image feature as video (dtype ``"video"``) instead of PNGs.
 
     Returns:
         feature name -> ``{"dtype", "shape", "names"}``, as ``LeRobotDataset.create`` takes.
@@ -115,7 +130,9 @@ def make_features(
         raise ValueError(f"action_space must be a 1-D Box. Got {action_space}.")
     chw = ["channels", "height", "width"]
     feats: dict[str, dict] = {
-        image_feature_key(image_key): {"dtype": "image", "shape": img.shape, "names": chw}
+        image_feature_key(image_key): {
+            "dtype": "video" if video else "image", "shape": img.shape, "names": chw
+        }
     }
     if float_copy:
         if "image" in image_key:
@@ -143,7 +160,11 @@ def make_features(
             )
         feats[STATE] = {"dtype": "float32", "shape": st.shape, "names": state_names}
     n_act = action_space.shape[0]
-    act_names = ["roll", "pitch"] if n_act == 2 else None
+    if action_names is not None and len(action_names) != n_act:
+        raise ValueError(
+            f"action_names must have {n_act} entries (the action size). Got {list(action_names)}."
+        )
+    act_names = None if action_names is None else list(action_names)
     feats[GAZE] = {"dtype": "float32", "shape": (3,), "names": ["x", "y", "valid"]}
     feats[ACTION] = {"dtype": "float32", "shape": (n_act,), "names": act_names}
     feats[ACTION_APPLIED] = {"dtype": "float32", "shape": (n_act,), "names": act_names}
@@ -211,6 +232,11 @@ class FeatureMismatchError(ValueError):
     """A dataset lacks features the consumer needs, or has them with another dtype/shape."""
 
 
+def _storage_of(dtype: str | None) -> str | None:
+    """The dtype a requirement names: a video frame reads like an 8-bit image."""
+    return "image" if dtype == "video" else dtype
+
+
 def _describe(ft: Mapping) -> str:
     return f"{ft.get('dtype')} {tuple(ft.get('shape', ()))}"
 
@@ -226,7 +252,8 @@ def check_features(
     Args:
         features: a dataset's ``info["features"]``.
         required: name (or a tuple of alternative names, first preferred) ->
-            ``(accepted dtypes, shape)``.
+            ``(accepted dtypes, shape)``. An accepted ``"image"`` admits ``"video"`` too:
+            both are 8-bit camera frames (LeRobot's camera keys), only stored differently.
         where: how the message names the dataset (its root).
 
     Returns:
@@ -248,7 +275,7 @@ def check_features(
         ok = [
             n
             for n in present
-            if features[n].get("dtype") in dtypes
+            if _storage_of(features[n].get("dtype")) in dtypes
             and tuple(features[n].get("shape", ())) == tuple(shape)
         ]
         if ok:

@@ -8,6 +8,11 @@ and ``mask`` is False there (LeRobot's ``*_is_pad`` convention, inverted). This 
 same as LeRobot's ``delta_timestamps = {key: [i / fps for i in range(T)]}`` sampled at
 the window starts, without the per-frame Python cost.
 
+Video: a dataset whose image feature is stored as video (dtype ``"video"``, e.g. the
+ForestTarget recordings) is decoded with PyAV once, file by file, into uint8 frames kept in
+memory (110 kB per 144x256 frame: 1 GB per 10,000 frames); windows are scaled to float on
+access, as for the 8-bit PNG feature. See :mod:`guardian_policy.data.video`.
+
 Disk: LeRobot reads parquet through ``datasets.Dataset.from_parquet``, which keeps an
 Arrow copy of every dataset it opens in the HF cache (``HF_DATASETS_CACHE``, default
 ``~/.cache/huggingface/datasets``); point that at a roomy disk for large datasets.
@@ -17,7 +22,8 @@ A sample (and, with a leading batch dim ``B``, a batch):
 ==================  ====================  ==============================================
 key                 shape                 meaning
 ==================  ====================  ==============================================
-``observation``     (T, C, H, W) float32  image in [0, 1] (float copy if the dataset has it)
+``observation``     (T, C, H, W) float32  image in [0, 1] (float copy if the dataset has it,
+                                          else the 8-bit image or video frame / 255)
 ``action``          (T, A) float32        the label
 ``is_init``         (T, 1) bool           True at the window's first frame (state reset)
 ``mask``            (T,) bool             True on real frames, False on end padding
@@ -42,6 +48,7 @@ import numpy as np
 import torch
 
 from guardian_policy.data import features as F
+from guardian_policy.data.video import VIDEO_BACKEND, read_video_column
 
 OBSERVATION, ACTION, IS_INIT, MASK = "observation", "action", "is_init", "mask"
 EPISODE_INDEX, FRAME_INDEX, STATE, GAZE = "episode_index", "frame_index", "state", "gaze"
@@ -140,6 +147,8 @@ def open_dataset(root: str | Path, *, repo_id: str | None = None, **kwargs: Any)
 
     verify_files(root)
     datasets.disable_progress_bars()
+    # LeRobot would pick torchcodec whenever it is installed, loadable or not.
+    kwargs.setdefault("video_backend", VIDEO_BACKEND)
     return LeRobotDataset(repo_id or f"local/{Path(root).name}", root=root, **kwargs)
 
 
@@ -156,13 +165,13 @@ def required_features(
         config: anything with ``image_shape`` (C, H, W) and ``action_dim`` (e.g. a
             ``GuardianConfig``); explicit ``image_shape`` / ``action_dim`` win.
         image_name: the image's name in the dataset (``observation.<name>`` float copy,
-            preferred, or ``observation.images.<name>``).
+            preferred, or ``observation.images.<name>``, PNG or video).
     """
     shape = tuple(image_shape or getattr(config, "image_shape", None) or (3, 19, 33))
     adim = int(action_dim or getattr(config, "action_dim", None) or 2)
     return {
         (F.float_feature_key(image_name), F.image_feature_key(image_name)): (
-            ("float32", "image"),
+            ("float32", "image"),  # "image" admits video too (check_features)
             shape,
         ),
         F.ACTION: (("float32",), (adim,)),
@@ -174,7 +183,7 @@ class Frames:
     """The columns of a dataset in memory, rows in dataset order.
 
     ``observation`` is (N, C, H, W) float32, or uint8 (scaled on access) when only the
-    8-bit image is present. ``episodes`` maps episode index -> (first row, end row).
+    8-bit image (PNG or video) is present. ``episodes`` maps episode index -> (first row, end row).
     """
 
     root: str
@@ -207,12 +216,10 @@ def load_frames(
             )
     if not prefer_float and F.image_feature_key(image_name) in ds.meta.features:
         obs_key = F.image_feature_key(image_name)
-    keys = [obs_key, F.ACTION, "episode_index", "frame_index", "index"]
+    keys = [F.ACTION, "episode_index", "frame_index", "index"]
     keys += [f for f in OPTIONAL.values() if f in ds.meta.features]
-    hf = ds.hf_dataset.with_format("numpy", columns=keys)[:]
-    cols = {k: np.ascontiguousarray(hf[k]) for k in keys}
-    if ds.meta.features[obs_key]["dtype"] == "image":
-        cols[obs_key] = np.ascontiguousarray(cols[obs_key].transpose(0, 3, 1, 2))  # HWC -> CHW
+    cols = read_columns(ds, keys)
+    cols[obs_key] = read_image_column(ds, obs_key)
     order = np.argsort(cols["index"], kind="stable")
     if not np.array_equal(order, np.arange(len(order))):
         cols = {k: v[order] for k, v in cols.items()}
@@ -221,6 +228,28 @@ def load_frames(
     starts, ends = np.r_[0, change], np.r_[change, len(ep)]
     episodes = {int(ep[s]): (int(s), int(e)) for s, e in zip(starts, ends, strict=True)}
     return Frames(str(ds.root), int(ds.fps), cols, episodes, obs_key)
+
+
+def read_columns(ds: Any, keys: Sequence[str]) -> dict[str, np.ndarray]:
+    """Non-video columns ``keys`` of ``ds.hf_dataset`` as numpy arrays, rows in stored order."""
+    hf = ds.hf_dataset.with_format("numpy", columns=list(keys))[:]
+    return {k: np.ascontiguousarray(hf[k]) for k in keys}
+
+
+def read_image_column(ds: Any, key: str) -> np.ndarray:
+    """Image feature ``key`` of every row of ``ds``, channels first, rows in stored order.
+
+    Returns:
+        (N, C, H, W): float32 for a float copy, uint8 for a PNG image or a video frame
+        (decoded with PyAV, :func:`~guardian_policy.data.video.read_video_column`).
+    """
+    dtype = ds.meta.features[key]["dtype"]
+    if dtype == "video":
+        return read_video_column(ds, key)
+    col = read_columns(ds, [key])[key]
+    if dtype == "image":
+        col = np.ascontiguousarray(col.transpose(0, 3, 1, 2))  # HWC -> CHW
+    return col
 
 
 def concat_frames(parts: Sequence[Frames]) -> Frames:

@@ -28,6 +28,7 @@ from guardian_policy.data.augment import Perturber
 from guardian_policy.data.config import EnvConfig, RecordConfig
 from guardian_policy.data.metadata import append_episode_meta, write_recording_meta
 from guardian_policy.data.pilots import make_pilot, reset_pilot
+from guardian_policy.data.video import VIDEO_BACKEND, quiet_encoder
 
 ProgressFn = Callable[[dict[str, Any]], None]
 
@@ -106,6 +107,15 @@ def env_fps(cfg: RecordConfig, env: gym.Env) -> int:
     return int(round(fps))
 
 
+def reset_options(cfg: RecordConfig, seed: int) -> dict[str, Any] | None:
+    """The ``env.reset`` options of the episode of ``seed`` (``cfg.env.reset_options``
+    cycled by ``seed - cfg.seed``, so parallel workers and replays agree), or None."""
+    schedule = cfg.env.reset_options
+    if not schedule:
+        return None
+    return dict(schedule[(int(seed) - cfg.seed) % len(schedule)])
+
+
 def _gaze(pilot: Any, t: float) -> np.ndarray:
     fn = getattr(pilot, "gaze", None)
     return F.gaze_vector(None if fn is None else fn(t))
@@ -164,7 +174,8 @@ class Recorder:
         """Fly and save one episode; None if a stop was requested before it ended (the
         partial episode is then dropped)."""
         env, pilot, ds = self.env, self.pilot, self.dataset
-        obs, info = env.reset(seed=seed)
+        options = reset_options(self.cfg, seed)
+        obs, info = env.reset(seed=seed, options=options)
         reset_pilot(pilot, seed)
         self.perturber.reset(seed)
         cap = self.cfg.max_steps
@@ -205,7 +216,9 @@ class Recorder:
             "length": step,
             "crash": bool(info.get("crash", False)),
             "crash_cause": str(info.get("crash_cause", "")),
+            "success": bool(info.get("success", False)),
             "waypoints_caught": caught_total,
+            "options": options,
             "return": ret,
             "pilot": dataclasses.asdict(self.cfg.pilot),
             "env": dataclasses.asdict(self.cfg.env),
@@ -289,15 +302,21 @@ def record_to(
             image_key=cfg.env.image_key,
             state_key=cfg.env.state_key,
             state_names=cfg.env.state_names,
+            action_names=cfg.env.action_names or F.ACTION_NAMES.get(cfg.env.id),
             float_copy=cfg.dataset.float_copy,
+            video=cfg.dataset.video,
         )
+        if cfg.dataset.video:
+            quiet_encoder()
         ds = LeRobotDataset.create(
             cfg.dataset.repo_id,
             fps=env_fps(cfg, env),
             features=feats,
             root=root,
             robot_type=cfg.dataset.robot_type,
-            use_videos=False,
+            use_videos=cfg.dataset.video,
+            vcodec=cfg.dataset.vcodec,
+            video_backend=VIDEO_BACKEND,
         )
         try:
             write_recording_meta(

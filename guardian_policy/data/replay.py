@@ -24,11 +24,12 @@ def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bo
     """Re-fly ``episode`` of the dataset at ``root`` with its seed and applied actions.
 
     Returns:
-        ``frames``; ``max_image_error`` (float copy, or the 8-bit image if there is none);
+        ``frames``; ``max_image_error`` (float copy, or the 8-bit image or video frame if
+        there is none: up to 0.5/255, or the codec's error for video);
         ``max_state_error``; ``same_end`` (the regenerated flight ends at the same frame).
     """
     from guardian_policy.data.config import EnvConfig
-    from guardian_policy.data.loading import open_dataset
+    from guardian_policy.data.loading import open_dataset, read_columns, read_image_column
     from guardian_policy.data.recorder import make_env
 
     meta = {m["episode_index"]: m for m in read_episode_meta(root)}
@@ -43,18 +44,17 @@ def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bo
     obs_feature = F.float_feature_key(image_key)
     if obs_feature not in ds.meta.features:
         obs_feature = F.image_feature_key(image_key)
-    keys = [obs_feature, F.ACTION_APPLIED, "frame_index"]
+    keys = [F.ACTION_APPLIED, "frame_index"]
     state_key = m["env"].get("state_key")
     if state_key is not None:
         keys.append(F.STATE)
-    cols = ds.hf_dataset.with_format("numpy", columns=keys)[:]
-    recorded = cols[obs_feature].astype(np.float32)
-    if ds.meta.features[obs_feature]["dtype"] == "image":
-        recorded = recorded.transpose(0, 3, 1, 2) / 255.0
+    cols = read_columns(ds, keys)
+    recorded = read_image_column(ds, obs_feature)
+    recorded = recorded / np.float32(255.0) if recorded.dtype == np.uint8 else recorded
 
     env = make_env(EnvConfig(**m["env"]))
     try:
-        obs, _ = env.reset(seed=m["seed"])
+        obs, _ = env.reset(seed=m["seed"], options=m.get("options"))
         img_err = state_err = 0.0
         ended_at = None
         for k, action in enumerate(cols[F.ACTION_APPLIED]):

@@ -6,6 +6,10 @@ from typing import Any
 
 import numpy as np
 
+from guardian_policy.pilots.base import GazeSample
+
+_NO_GAZE = GazeSample(0.0, float("nan"), float("nan"), False)
+
 
 def fly(pilot: Any, env: Any, seed: int, *, trace: bool = False) -> tuple[dict[str, Any], dict | None]:
     """Fly ``pilot`` (``reset(seed)``, ``act(obs, info)``) in ``env`` from world ``seed``.
@@ -27,7 +31,8 @@ def fly(pilot: Any, env: Any, seed: int, *, trace: bool = False) -> tuple[dict[s
         is_distracted = bool(getattr(pilot, "distracted", False))
         distracted += is_distracted
         if trace:
-            g = pilot.gaze(steps * dt)
+            # scripted experts have no eyes: their gaze is an invalid sample
+            g = pilot.gaze(steps * dt) if hasattr(pilot, "gaze") else _NO_GAZE
             log["t"].append(steps * dt)
             log["action"].append(action.astype(float))
             log["gaze"].append((g.x, g.y, g.valid))

@@ -13,7 +13,17 @@ a profile of ``pilots.yaml``    :class:`SimulatedHumanPilot` around the expert
 
 Each environment names its expert in :data:`EXPERTS` (by gymnasium id) and exposes its
 control period ``dt`` (s) and the observation's ``fov_deg`` (horizontal, vertical) on its
-unwrapped instance, which the simulated pilots need.
+unwrapped instance, which the simulated pilots need. An expert class with a
+``for_env(env, **kwargs)`` constructor is built by it (ForestExpert reads the env's
+action scaling); otherwise with ``rate_hz = 1 / dt`` where it takes one.
+
+The human profiles of ``pilots.yaml`` describe the person, not the vehicle, and serve
+every environment unchanged. What differs per vehicle comes from the environment: the
+intention (its expert: 2 stick axes for CanyonRun's F-16, 4 commands vx, vy, vz, yaw rate
+for ForestTarget's quadrotor, motor noise and gain acting on each), ``dt`` (the delay
+line), ``fov_deg`` (gaze noise in image units) and ``info["gaze_targets"]`` (what the
+eye fixates: for the drone the chair, the nearest tree on the flight line, the path 2 s
+ahead). No further vehicle parameter was needed.
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ from guardian_policy.pilots.simulated_human import SimulatedHumanPilot, load_pro
 #: gymnasium id -> "module:Class" of the environment's privileged expert
 EXPERTS: dict[str, str] = {
     "guardian_policy/CanyonRun-v0": "guardian_policy.envs.canyon.expert:CanyonExpert",
+    "guardian_policy/ForestTarget-v0": "guardian_policy.envs.forest.expert:ForestExpert",
 }
 OBSTACLE_KEYS = ("obstacle_kind", "obstacle_position", "obstacle_distance", "obstacle_boxes")
 CLASSIC = ("expert", "noisy", "laggy", "noop", "sensor_limited")
@@ -51,6 +62,8 @@ def make_expert(env: Any, **kwargs: Any) -> Pilot:
         raise ValueError(f"env must be one of {sorted(EXPERTS)} to have an expert. Got {env_id!r}.")
     module, cls = EXPERTS[env_id].split(":")
     expert_cls = getattr(importlib.import_module(module), cls)
+    if hasattr(expert_cls, "for_env"):  # experts that read the env's action scaling
+        return expert_cls.for_env(env, **kwargs)
     dt, _ = env_timing(env)
     try:
         return expert_cls(rate_hz=1.0 / dt, **kwargs)

@@ -20,7 +20,8 @@ The model (fixed before any experiment; the profiles live in ``recipes/pilots.ya
   distracted the eye rests on the instrument panel (off the forward view) and the stick
   is held at its last command while the motor noise keeps drifting it. After each
   episode a re-orientation delay ``reorientation_s`` passes before tracking resumes.
-  Crashes are never scripted: they follow from a held stick in a curving canyon.
+  Crashes are never scripted: they follow from a held stick in a curving canyon
+  or among trees.
 - **Gaze.** :class:`~guardian_policy.pilots.gaze_model.GazeModel`.
 
 Expected share of time distracted: ``d / (d + 60 / rate)`` with ``d = distraction_s``.

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from guardian_policy.policies.action_heads import ACTION_HEADS
 from guardian_policy.policies.backbone import PRESETS
 from guardian_policy.policies.recurrent import CFC_MODES
 
@@ -13,7 +14,7 @@ HEADS = ("cfc", "lstm")
 
 @dataclass
 class GuardianConfig:
-    """Architecture of a guardian policy: conv backbone -> dense -> CfC/LSTM -> bounded action.
+    """Architecture of a guardian policy: conv backbone -> dense -> CfC/LSTM -> action head.
 
     ``preset`` fills ``conv_layers`` and ``dense_units`` when they are left empty.
     """
@@ -56,6 +57,16 @@ class GuardianConfig:
     action_dim: int = 2
     action_low: list[float] = field(default_factory=lambda: [-1.0, -1.0])
     action_high: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    action_head: str = "tanh"
+    """``"tanh"``: one value per dimension squashed into the bounds, trained by MSE (unimodal:
+    an expert's left-or-right choices average out). ``"binned"``: ``action_bins`` logits per
+    dimension, trained by cross-entropy, decoded around the most probable bin (multimodal)."""
+    action_bins: int = 21
+    """Binned head: bins per action dimension, centers evenly spaced from action_low to
+    action_high inclusive."""
+    bin_decode_window: int = 2
+    """Binned head: the action is the probability-weighted mean of the centers within this many
+    bins of the most probable one (0: that bin's center)."""
 
     # --- saliency ---
     vbp_normalize_layers: bool = False
@@ -100,6 +111,13 @@ class GuardianConfig:
             raise ValueError(
                 f"action_low must be below action_high everywhere. Got {self.action_low} and {self.action_high}."
             )
+
+        if self.action_head not in ACTION_HEADS:
+            raise ValueError(f"action_head must be one of {ACTION_HEADS}. Got {self.action_head!r}.")
+        if self.action_bins < 3:
+            raise ValueError(f"action_bins must be >= 3. Got {self.action_bins}.")
+        if self.bin_decode_window < 0:
+            raise ValueError(f"bin_decode_window must be >= 0. Got {self.bin_decode_window}.")
 
     @property
     def dt(self) -> float:

@@ -14,10 +14,10 @@ import torch
 from safetensors.torch import load_file, save_file
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torch import nn
 
 from guardian_policy.attention.centers import weighted_center
 from guardian_policy.attention.visual_backprop import vbp_unchecked
+from guardian_policy.policies.action_heads import build_action_head
 from guardian_policy.policies.backbone import ConvBackbone
 from guardian_policy.policies.configuration_guardian import GuardianConfig
 from guardian_policy.policies.recurrent import (
@@ -56,7 +56,10 @@ def build_core(config: GuardianConfig, input_size: int) -> RecurrentCore:
 
 
 class GuardianPolicy(TensorDictModuleBase):
-    """Conv backbone -> dense -> CfC (or LSTM) -> action bounded to the action space.
+    """Conv backbone -> dense -> CfC (or LSTM) -> action head -> action bounded to the action space.
+
+    The action head (``config.action_head``, see :mod:`.action_heads`) is a tanh regression or a
+    binned classification decoded around its most probable bin.
 
     One forward pass writes the action, the VisualBackProp saliency of the conv stack and
     the saliency's weighted center, and the next recurrent state.
@@ -112,11 +115,10 @@ class GuardianPolicy(TensorDictModuleBase):
         self.backbone = ConvBackbone(config.image_shape, config.conv_layers, config.dense_units)
         self.core = build_core(config, self.backbone.output_size + len(config.state_indices))
         self.register_buffer("state_index", torch.tensor(config.state_indices, dtype=torch.long), persistent=False)
-        self.action_head = nn.Linear(self.core.output_size, config.action_dim)
-        low = torch.tensor(config.action_low)
-        high = torch.tensor(config.action_high)
-        self.register_buffer("action_mid", (high + low) / 2, persistent=False)
-        self.register_buffer("action_half", (high - low) / 2, persistent=False)
+        self.action_head = build_action_head(
+            config.action_head, self.core.output_size, config.action_low, config.action_high,
+            bins=config.action_bins, window=config.bin_decode_window,
+        )
         self.write_saliency = write_saliency
         self._recurrent_mode = default_recurrent_mode
         self.in_keys = [config.observation_key, STATE_KEY, IS_INIT_KEY]
@@ -195,7 +197,9 @@ class GuardianPolicy(TensorDictModuleBase):
         is_init: torch.Tensor | None = None,
         dt: torch.Tensor | None = None,
         proprio: torch.Tensor | None = None,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        *,
+        return_head_output: bool = False,
+    ) -> tuple[torch.Tensor, ...]:
         """Tensor-level forward without key handling or input checks.
 
         Args:
@@ -205,9 +209,13 @@ class GuardianPolicy(TensorDictModuleBase):
             dt: (N, T, 1) elapsed seconds, or None for ``1 / fps``.
             proprio: (N, T, S_env) env state vectors; required when the config has
                 ``state_indices`` (the entries it reads), ignored otherwise.
+            return_head_output: also return the action head's raw output, what
+                :meth:`action_loss` takes: (N, T, A) pre-tanh values for ``action_head="tanh"``,
+                (N, T, A, K) logits for ``"binned"``.
 
         Returns:
-            ``(action (N, T, A), states (N, T, S), saliency (N, T, H, W) or None)``.
+            ``(action (N, T, A), states (N, T, S), saliency (N, T, H, W) or None)``, and
+            ``head_output`` fourth when ``return_head_output``.
         """
         n, t = obs.shape[:2]
         if dt is None:
@@ -219,7 +227,8 @@ class GuardianPolicy(TensorDictModuleBase):
                 raise ValueError(f"proprio must be given: this policy reads state entries {self.config.state_indices}.")
             features = torch.cat([features, proprio.index_select(-1, self.state_index).to(features.dtype)], -1)
         y, states = self.core.unroll(features, state, is_init, dt)
-        action = self.action_mid + self.action_half * torch.tanh(self.action_head(y))
+        head_output = self.action_head(y)
+        action = self.action_head.decode(head_output)
         saliency = None
         if self.write_saliency:
             with torch.no_grad():
@@ -229,7 +238,28 @@ class GuardianPolicy(TensorDictModuleBase):
                     self.config.image_shape[1:],
                     normalize_layers=self.config.vbp_normalize_layers,
                 ).view(n, t, *self.config.image_shape[1:])
+        if return_head_output:
+            return action, states, saliency, head_output
         return action, states, saliency
+
+    def action_loss(self, head_output: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """The behaviour-cloning loss of the action head (MSE for tanh, two-hot cross-entropy
+        for binned; :attr:`loss_name` says which).
+
+        Args:
+            head_output: ``run(..., return_head_output=True)[3]``, (B, T, A) or (B, T, A, K).
+            target: (B, T, A) expert actions.
+            mask: (B, T) bool, the frames that count.
+
+        Returns:
+            scalar loss, averaged over the masked frames.
+        """
+        return self.action_head.loss(head_output, target, mask)
+
+    @property
+    def loss_name(self) -> str:
+        """What :meth:`action_loss` computes: ``"mse"`` or ``"cross_entropy"``."""
+        return self.action_head.loss_name
 
     # --- persistence ---
 

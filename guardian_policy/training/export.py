@@ -85,7 +85,8 @@ def export_pretrained(
         "dataset": {"root": fingerprint.get("root"), "fingerprint": fingerprint.get("fingerprint"),
                     "info_sha256": fingerprint.get("info_sha256")},
         "validation_closed_loop": chosen,
-        "final_train_mse": final.get("final_train_mse"),
+        # final_train_mse or final_train_cross_entropy, as the action head trained
+        **{k: v for k, v in final.items() if k.startswith("final_train_")},
         **(extra or {}),
     }
     dest = Path(destination) if destination is not None else PRETRAINED_DIR

@@ -1,8 +1,9 @@
 """The behaviour-cloning loop: read it top to bottom.
 
 seed -> run folder -> data (split by episode) -> policy, AdamW, warmup + cosine ->
-``for step``: batch, augment, masked sequence MSE, backward, clip, step -> log, evaluate
-in closed loop, checkpoint -> final metrics.
+``for step``: batch, augment, the action head's masked sequence loss (MSE for the tanh head,
+two-hot cross-entropy for the binned one), backward, clip, step -> log, evaluate in closed
+loop, checkpoint -> final metrics.
 
 The same code runs on one CPU and under ``accelerate launch`` (several processes, CPU or
 GPU): ``accelerate.Accelerator`` wraps the model for gradient averaging, each process takes
@@ -24,6 +25,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from guardian_policy.policies.action_heads import masked_mse
 from guardian_policy.training import checkpoint as ckpt
 from guardian_policy.training.augment import augment_images
 from guardian_policy.training.config import TrainConfig
@@ -34,7 +36,9 @@ class BehaviourCloning(nn.Module):
     """The policy's tensor-level forward as a plain module (what DDP wraps).
 
     ``forward(obs (B, T, C, H, W), is_init (B, T) bool, proprio (B, T, S_env) or None) ->
-    action (B, T, A)``; each window starts from the zero state (truncated BPTT over ``T`` steps).
+    head_output`` ((B, T, A) pre-tanh or (B, T, A, K) logits), what ``policy.action_loss``
+    takes: the loss is computed on the wrapper's output so that DDP averages its gradients.
+    Each window starts from the zero state (truncated BPTT over ``T`` steps).
     """
 
     def __init__(self, policy: nn.Module) -> None:
@@ -42,7 +46,7 @@ class BehaviourCloning(nn.Module):
         self.policy = policy
 
     def forward(self, obs: torch.Tensor, is_init: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
-        return self.policy.run(obs, None, is_init, proprio=proprio)[0]
+        return self.policy.run(obs, None, is_init, proprio=proprio, return_head_output=True)[3]
 
 
 def batch_state_vector(batch: dict[str, torch.Tensor], policy: nn.Module, device) -> torch.Tensor | None:
@@ -53,18 +57,6 @@ def batch_state_vector(batch: dict[str, torch.Tensor], policy: nn.Module, device
         raise ValueError(f"the policy reads state entries {policy.config.state_indices} but the dataset "
                          "has no observation.state.")
     return batch["state"].to(device)
-
-
-def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean squared error over the frames where ``mask`` is True.
-
-    Args:
-        pred, target: (B, T, A).
-        mask: (B, T) bool (False on end padding and burn-in).
-    """
-    per_frame = (pred - target).pow(2).mean(-1)  # (B, T)
-    m = mask.to(per_frame.dtype)
-    return (per_frame * m).sum() / m.sum().clamp(min=1.0)
 
 
 def warmup_cosine(warmup: int, total: int, min_ratio: float):
@@ -88,7 +80,8 @@ def loss_mask(batch: dict[str, torch.Tensor], burn_in: int) -> torch.Tensor:
 
 @torch.no_grad()
 def validation_loss(policy: nn.Module, loader: Any, burn_in: int, max_batches: int, device) -> float:
-    """Masked MSE over (up to ``max_batches``) validation batches, without augmentation."""
+    """Masked MSE of the decoded action over (up to ``max_batches``) validation batches, without
+    augmentation: the same figure whatever the action head's training loss."""
     total, frames = 0.0, 0.0
     for i, batch in enumerate(loader):
         if max_batches and i >= max_batches:
@@ -271,6 +264,9 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     bar = tqdm(total=cfg.steps, initial=start, disable=not (main and cfg.progress),
                desc="train", unit="step", file=sys.stderr)
     rgb = cfg.policy.preset == "drone"
+    # "loss" in metrics.jsonl is the head's training loss; its name keeps MSE and
+    # cross-entropy curves from being read as one another (val_mse compares heads)
+    loss_name = policy.loss_name
     gen = torch.Generator()
     t_log, n_log, loss_sum = 0.0, 0, 0.0  # seconds in training steps (not eval), steps, loss
     model.train()
@@ -280,8 +276,9 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         # augmentation noise depends on (seed, step, rank) only: resumes redraw it exactly
         gen.manual_seed(cfg.seed * 7_919 + step * 104_729 + rank)
         obs = augment_images(batch["observation"], cfg.augment, gen, rgb=rgb).to(device)
-        pred = model(obs, batch["is_init"][..., 0].to(device), batch_state_vector(batch, policy, device))
-        loss = masked_mse(pred, batch["action"].to(device), loss_mask(batch, cfg.data.burn_in).to(device))
+        head_output = model(obs, batch["is_init"][..., 0].to(device), batch_state_vector(batch, policy, device))
+        loss = policy.action_loss(head_output, batch["action"].to(device),
+                                  loss_mask(batch, cfg.data.burn_in).to(device))
         optimizer.zero_grad(set_to_none=True)
         accelerator.backward(loss)
         grad_norm = (accelerator.clip_grad_norm_(model.parameters(), o.grad_clip)
@@ -294,10 +291,11 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         t_log += time.perf_counter() - t_step
         bar.update(1)
         if main and (step % cfg.log_every == 0 or step == cfg.steps):
-            rec = {"step": step, "loss": loss_sum / n_log, "lr": scheduler.get_last_lr()[0],
-                   "grad_norm": float(grad_norm), "samples_per_s": n_log * cfg.batch_size / t_log}
+            rec = {"step": step, "loss": loss_sum / n_log, "loss_name": loss_name,
+                   "lr": scheduler.get_last_lr()[0], "grad_norm": float(grad_norm),
+                   "samples_per_s": n_log * cfg.batch_size / t_log}
             log({"kind": "train", **rec})
-            writer.add_scalar("losses/train_mse", rec["loss"], step)
+            writer.add_scalar(f"losses/train_{loss_name}", rec["loss"], step)
             writer.add_scalar("losses/grad_norm", rec["grad_norm"], step)
             writer.add_scalar("charts/learning_rate", rec["lr"], step)
             writer.add_scalar("charts/samples_per_s", rec["samples_per_s"], step)
@@ -326,7 +324,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
             "steps": step,
             "wall_s": wall,
             "world_size": world,
-            "final_train_mse": train_lines[-1]["loss"] if train_lines else None,
+            f"final_train_{loss_name}": train_lines[-1]["loss"] if train_lines else None,
             "samples_per_s": (sum(r["samples_per_s"] for r in train_lines[-5:]) / len(train_lines[-5:])
                               if train_lines else None),
             "last_eval": next((r for r in reversed(lines) if r["kind"] == "eval"), None),

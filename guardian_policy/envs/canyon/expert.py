@@ -146,15 +146,29 @@ class CanyonExpert:
 
     # ------------------------------------------------------------------ geometry helpers
     @staticmethod
-    def _half_width(info: dict[str, Any], ds: float, h: float) -> float:
-        prof = info["half_width_ahead"]  # (K, 5), first row 50 m ahead
+    def _half_widths(info: dict[str, Any], ds: np.ndarray | float, h: np.ndarray) -> np.ndarray:
+        """Canyon half-width (m) ``ds`` m ahead at height ``h`` above the floor, for arrays.
+
+        Linear in ``ds`` between the profiles of ``info["half_width_ahead"]`` (``(K, 5)``,
+        first row 50 m ahead) and in ``h / depth`` between their levels, with np.interp's
+        arithmetic (``slope * (x - x_j) + y_j``, ends held), vectorized: the planner asks
+        for ten or more a step.
+        """
+        prof = info["half_width_ahead"]
         depth = info["depth_ahead"]
-        k = min(max(ds / _SPACING - 1.0, 0.0), len(prof) - 1.0)
-        i = min(int(k), len(prof) - 2)
+        n = len(prof)
+        h = np.asarray(h, dtype=np.float64)
+        k = np.clip(np.asarray(ds, dtype=np.float64) / _SPACING - 1.0, 0.0, n - 1.0)
+        k = np.broadcast_to(k, h.shape)
+        i = np.minimum(k.astype(np.intp), n - 2)
         t = k - i
-        row = prof[i] + t * (prof[i + 1] - prof[i])
-        d = depth[i] + t * (depth[i + 1] - depth[i])
-        return float(np.interp(h / d, _LEVELS, row))
+        rows = prof[i] + t[:, None] * (prof[i + 1] - prof[i])  # (m, levels)
+        x = h / (depth[i] + t * (depth[i + 1] - depth[i]))
+        j = np.clip(np.searchsorted(_LEVELS, x, side="right") - 1, 0, len(_LEVELS) - 2)
+        m = np.arange(len(x))
+        y0, y1 = rows[m, j], rows[m, j + 1]
+        inner = (y1 - y0) / (_LEVELS[j + 1] - _LEVELS[j]) * (x - _LEVELS[j]) + y0
+        return np.where(x >= _LEVELS[-1], rows[:, -1], np.where(x <= _LEVELS[0], rows[:, 0], inner))
 
     def _choose_passage(self, info: dict[str, Any], boxes: np.ndarray, e_ref: float,
                         h_ref: float, prev: tuple[float, float] | None
@@ -166,7 +180,7 @@ class CanyonExpert:
         h = np.arange(self.floor_margin + 5.0, depth - self.rim_margin - 5.0, 2.0)
         if h.size == 0:
             return e_ref, h_ref
-        hw = np.array([self._half_width(info, ds, hh) for hh in h]) - self.wall_margin
+        hw = self._half_widths(info, ds, h) - self.wall_margin
         e = np.arange(-float(hw.max()), float(hw.max()) + 1e-6, 2.0)
         E, H = np.meshgrid(e, h)  # (nh, ne)
         ok = np.abs(E) <= hw[:, None]
@@ -266,9 +280,7 @@ class CanyonExpert:
         depth = np.interp(ds, ahead, np.concatenate([[info["canyon_depth"]],
                                                       info["depth_ahead"]]))
         h_r = np.clip(h_r, self.floor_margin + 5.0, depth - self.rim_margin - 5.0)
-        hw_ahead = np.array([self._half_width(info, d, hh)
-                             for d, hh in zip(ahead[1:], np.interp(ahead[1:], ds, h_r),
-                                              strict=True)])
+        hw_ahead = self._half_widths(info, ahead[1:], np.interp(ahead[1:], ds, h_r))
         hw = np.interp(ds, ahead, np.concatenate([[info["half_width"]], hw_ahead]))
         lim = np.maximum(hw - self.wall_margin, 0.0)
         e_r = np.clip(e_r, -lim, lim)

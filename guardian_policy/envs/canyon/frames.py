@@ -15,10 +15,10 @@ def body_to_world(roll: float, pitch: float, heading: float) -> np.ndarray:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     ch, sh = math.cos(heading), math.sin(heading)
-    # NED <- body is Rz(heading) Ry(pitch) Rx(roll); ENU swaps N/E and flips down.
-    ned = np.array([
-        [cp * ch, sr * sp * ch - cr * sh, cr * sp * ch + sr * sh],
+    # NED <- body is Rz(heading) Ry(pitch) Rx(roll); ENU swaps the N and E rows and
+    # flips the down row.
+    return np.array([
         [cp * sh, sr * sp * sh + cr * ch, cr * sp * sh - sr * ch],
-        [-sp, sr * cp, cr * cp],
+        [cp * ch, sr * sp * ch - cr * sh, cr * sp * ch + sr * sh],
+        [sp, -(sr * cp), -(cr * cp)],
     ])
-    return ned[[1, 0, 2]] * np.array([[1.0], [1.0], [-1.0]])

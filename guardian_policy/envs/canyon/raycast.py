@@ -178,35 +178,40 @@ class RayCaster:
         dirs = self._dirs32 @ rotation.T.astype(np.float32)  # (n, 3) world
         self._origins[:] = position
         hit = self.scene.run(self._origins, dirs, self._dists)
-        geom = hit["geomID"]
-        t_mesh = np.where(geom >= 0, hit["tfar"], np.float32(np.inf))
-        img = np.empty((3, self.rows * self.cols), dtype=np.float32)
-        if len(waypoints):
-            rel = waypoints - position
-            ahead = ((np.einsum("ij,ij->i", rel, rel) < (self.max_range + waypoint_radius) ** 2)
-                     & (rel @ rotation[:, 0] > -waypoint_radius))
-            near = waypoints[ahead]
-        else:
-            near = waypoints
-        if len(near):
-            t_wp = np.full(len(dirs), np.inf, dtype=np.float32)
-            for c in near:
-                # Only the rays inside the sphere's angular radius can hit it.
-                oc = c - position
-                dist = float(np.sqrt(oc @ oc))
-                cos_max = math.sqrt(max(1.0 - (waypoint_radius / dist) ** 2, 0.0)) \
-                    if dist > waypoint_radius else -1.0
-                idx = np.flatnonzero(dirs @ (oc / dist).astype(np.float32) >= cos_max)
-                if len(idx):
-                    t_wp[idx] = np.minimum(t_wp[idx], ray_spheres(
-                        position, dirs[idx].astype(np.float64), c[None], waypoint_radius))
-            t_wp[t_wp >= self.max_range] = np.inf
-            t = np.minimum(t_mesh, t_wp)
-            img[1] = t_wp < t_mesh
-            img[2] = (geom == GEOM_OBSTACLE) & (t_mesh <= t_wp)
-        else:
-            t = t_mesh
-            img[1] = 0.0
-            img[2] = geom == GEOM_OBSTACLE
-        img[0] = np.where(t < self.max_range, 1.0 - t / np.float32(self.max_range), 0.0)
+        # A missed ray keeps tfar = max_range, which the depth channel maps to 0 as it
+        # maps a miss; waypoint hits overwrite t where they are nearer than the mesh.
+        t = hit["tfar"]
+        obstacle = hit["geomID"] == GEOM_OBSTACLE
+        img = np.zeros((3, self.rows * self.cols), dtype=np.float32)
+        r = float(waypoint_radius)
+        reach2 = (self.max_range + r) ** 2
+        px, py, pz = float(position[0]), float(position[1]), float(position[2])
+        fx, fy, fz = float(rotation[0, 0]), float(rotation[1, 0]), float(rotation[2, 0])
+        # Plain floats per waypoint (a handful within range): cheaper than numpy calls.
+        for cx, cy, cz in np.asarray(waypoints, dtype=np.float64).reshape(-1, 3).tolist():
+            ox, oy, oz = cx - px, cy - py, cz - pz
+            d2 = ox * ox + oy * oy + oz * oz
+            if not (d2 < reach2 and ox * fx + oy * fy + oz * fz > -r):
+                continue  # out of range or behind
+            dist = math.sqrt(d2)
+            # Only the rays inside the sphere's angular radius can hit it.
+            cos_max = math.sqrt(max(1.0 - (r / dist) ** 2, 0.0)) if dist > r else -1.0
+            axis = np.array([ox / dist, oy / dist, oz / dist], dtype=np.float32)
+            idx = np.flatnonzero(dirs @ axis >= cos_max)
+            if not len(idx):
+                continue
+            d = dirs[idx].astype(np.float64)
+            b = d[:, 0] * ox + d[:, 1] * oy + d[:, 2] * oz
+            disc = b * b - (d2 - r * r)
+            with np.errstate(invalid="ignore"):
+                t_hit = b - np.sqrt(disc)
+            t_wp = t_hit.astype(np.float32)  # compared in Embree's type, as t is stored
+            nearer = (disc >= 0) & (t_hit > 0) & (t_wp < self.max_range) & (t_wp < t[idx])
+            if nearer.any():
+                j = idx[nearer]
+                t[j] = t_wp[nearer]
+                img[1, j] = 1.0
+                obstacle[j] = False
+        img[2] = obstacle
+        np.subtract(1.0, t / np.float32(self.max_range), out=img[0])
         return img.reshape(3, self.rows, self.cols)

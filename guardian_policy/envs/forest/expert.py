@@ -67,6 +67,15 @@ class ForestExpert:
         self._offsets = _wrap(a)  # (D,) relative to the chair's bearing
         self._prev: float | None = None
 
+    @classmethod
+    def for_env(cls, env: Any, **kwargs: Any) -> ForestExpert:
+        """The expert with ``env``'s action scaling (its ``action_scale``); ``kwargs`` as
+        for the constructor."""
+        scale = np.asarray(getattr(env, "unwrapped", env).action_scale, dtype=np.float64)
+        kwargs.setdefault("max_speed", tuple(float(v) for v in scale[:3]))
+        kwargs.setdefault("max_yaw_rate_deg", math.degrees(float(scale[3])))
+        return cls(**kwargs)
+
     def reset(self, seed: int | None = None) -> None:
         """Forget the last choice (the expert is deterministic; ``seed`` is unused)."""
         self._prev = None

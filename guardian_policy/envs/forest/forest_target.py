@@ -195,7 +195,9 @@ class ForestTargetEnv(gym.Env):
       approximate them with 10-sided trunks, 14-sided cones and 80-face spheres.
     - For pilot models: ``env.unwrapped.dt`` is the control period (s) and
       ``env.unwrapped.fov_deg`` the image's ``(horizontal, vertical)`` field of view
-      (degrees); ``env.unwrapped.camera.project`` maps world points into the image as
+      (degrees), ``env.unwrapped.action_scale`` what an action of +1 commands (the
+      expert's ``ForestExpert.for_env`` reads it); ``env.unwrapped.camera.project`` maps
+      world points into the image as
       ``info["gaze_targets"]`` does. The gaze-target names are those of CanyonRun
       (:data:`guardian_policy.pilots.base.GAZE_TARGETS`), the chair playing the waypoint.
     - ``info["gaze_targets"]`` holds NaN for points out of view; gymnasium's ``check_env``
@@ -267,6 +269,12 @@ class ForestTargetEnv(gym.Env):
     def dt(self) -> float:
         """Control period (s): one :meth:`step` flies this long."""
         return self._dt
+
+    @property
+    def action_scale(self) -> np.ndarray:
+        """(4,) what an action of +1 commands: forward, lateral, vertical speed (m/s) and
+        yaw rate (rad/s) (``max_speed`` and ``max_yaw_rate_deg``)."""
+        return self._scale.copy()
 
     @property
     def fov_deg(self) -> tuple[float, float]:
