@@ -366,3 +366,151 @@ def test_bad_forward_arguments():
         layer(torch.zeros(2, H + 1, M), u, torch.ones(2), x0)
     with pytest.raises(TypeError, match="overrides"):
         layer(u, u, torch.ones(2), x0, R=torch.eye(2))
+
+
+def _step_args(rng, held):
+    u = rng.uniform(-1.5, 1.5, (1, M) if held else (1, H, M))
+    return (torch.from_numpy(u), torch.from_numpy(rng.uniform(-1.5, 1.5, (1, M))),
+            torch.tensor([float(rng.integers(0, 2))], dtype=torch.float64),
+            torch.from_numpy(rng.uniform(-0.3, 0.3, (1, 4))))
+
+
+def test_single_step_path_matches_general_path():
+    """B = 1 without gradients takes the lean control-loop step; an override (here the
+    layer's own y_min) sends the same problem down the general path: same ProxQP solve."""
+    layer = CooperativeQP.from_model(MODEL, H, 1.0, 4.0, -torch.ones(M), torch.ones(M),
+                                     y_min=-0.3, y_max=0.3)
+    rng = np.random.default_rng(9)
+    n_hard = 0
+    solves = []
+    real_solve = layer._single.solve_one
+    layer._single.solve_one = lambda *a: solves.append(a[-1]) or real_solve(*a)
+    for k in range(12):
+        args = _step_args(rng, held=k % 2 == 0)
+        solves.clear()
+        fast = layer(*args, return_plan=True, return_status=True)
+        # one ProxQP solve per problem form: an unsolved hard problem is not solved twice
+        assert solves == ([layer.hard_settings] if not fast.status.soft else
+                          [layer.hard_settings, layer.soft_settings])
+        slow = layer(*args, return_plan=True, return_status=True, y_min=layer.y_min)
+        torch.testing.assert_close(fast.plan, slow.plan, atol=1e-12, rtol=0)
+        for name, a, b in zip(fast.status._fields, fast.status, slow.status, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-12, rtol=0, msg=name)
+        if int(fast.status.path) != PATH_NAMES.index("proxqp"):  # infeasible: soft
+            assert int(fast.status.path) == PATH_NAMES.index("proxqp_soft")
+            continue
+        n_hard += 1
+        ref = _reference(args[0].expand(1, H, M)[0].numpy(), args[1].expand(H, M).numpy(),
+                         float(args[2]), np.eye(M), 4 * np.eye(M), -np.ones(M), np.ones(M),
+                         args[3][0].numpy(), -0.3 * np.ones(2), 0.3 * np.ones(2))
+        np.testing.assert_allclose(fast.plan[0].numpy(), ref, atol=1e-6)
+    assert n_hard >= 6
+    # float32 in, float32 out; the checks still name the argument
+    out = layer(*(a.float() for a in args))
+    assert out.dtype == torch.float32 and out.shape == (1, M)
+    u, uG, I, x0 = args
+    with pytest.raises(ValueError, match="u_pilot"):
+        layer(torch.full_like(u, float("nan")), uG, I, x0)
+    with pytest.raises(ValueError, match="intervention"):
+        layer(u, uG, torch.tensor([1.5], dtype=torch.float64), x0)
+    with pytest.raises(ValueError, match="x0"):
+        layer(u, uG, I)
+
+
+def test_cached_problem_follows_edits_and_new_values():
+    """The condensed problem and the persistent ProxQP problem are cached: in-place edits
+    of the layer's model and weights, and per-batch overrides that change between calls,
+    must give the new answer on every path (B = 1 step, batch, with gradients)."""
+    rng = np.random.default_rng(10)
+    t = torch.from_numpy
+    layer = CooperativeQP.from_model(MODEL, H, 1.0, 4.0, -torch.ones(M), torch.ones(M),
+                                     y_min=-0.3, y_max=0.3)
+    args = [t(a) for a in (rng.uniform(-1.5, 1.5, (6, H, M)), rng.uniform(-1.5, 1.5, (6, M)),
+                           np.array([0.0, 1.0, 1.0, 0.0, 1.0, 0.4]),
+                           rng.uniform(-0.3, 0.3, (6, 4)))]
+
+    def every_path(layer, **kw):  # per-batch overrides: sliced for the B = 1 calls
+        plans = [layer(*(a[b:b + 1] for a in args), return_plan=True,
+                       **{k: v[b:b + 1] for k, v in kw.items()}).plan for b in range(6)]
+        leaves = [a.clone().requires_grad_() for a in args]
+        return (torch.cat(plans), layer(*args, return_plan=True, **kw).plan,
+                layer(*leaves, return_plan=True, **kw).plan.detach())
+
+    before = every_path(layer)
+    A2, B2 = 0.9 * MODEL.A, 1.3 * MODEL.B
+    layer.A.copy_(A2)
+    layer.B.copy_(B2)
+    layer.Q_G.mul_(0.25)
+    layer.y_max.fill_(0.2)
+    edited = every_path(layer)
+    fresh = CooperativeQP(H, 1.0, 1.0, -torch.ones(M), torch.ones(M), A2, B2, MODEL.C,
+                          y_min=-0.3, y_max=0.2)
+    for got, want in zip(edited, every_path(fresh), strict=True):
+        torch.testing.assert_close(got, want, atol=1e-7, rtol=0)
+    assert (edited[1] - before[1]).abs().max() > 1e-3
+    # per-batch model and weights as overrides, changed between calls and changed back
+    layer = CooperativeQP.from_model(MODEL, H, 1.0, 4.0, -torch.ones(M), torch.ones(M),
+                                     y_min=-0.3, y_max=0.3)
+    A_b = MODEL.A * t(rng.uniform(0.8, 1.0, (6, 1, 1)))
+    Q_b = t(np.stack([_spd(rng, M) for _ in range(6)]))
+    first = every_path(layer, A=A_b, Q_G=Q_b)
+    other = every_path(layer, A=A_b.flip(0), Q_G=Q_b.flip(0))
+    again = every_path(layer, A=A_b, Q_G=Q_b)
+    for b in range(6):
+        one = CooperativeQP(H, 1.0, Q_b[b], -torch.ones(M), torch.ones(M), A_b[b], MODEL.B,
+                            MODEL.C, y_min=-0.3, y_max=0.3)
+        want = one(*(a[b:b + 1] for a in args), return_plan=True).plan
+        for plans in (first, again):
+            for plan in plans:
+                torch.testing.assert_close(plan[b:b + 1], want, atol=1e-7, rtol=0)
+    assert (other[1] - first[1]).abs().max() > 1e-3
+
+
+def test_kkt_factor_against_dense_kkt_and_reuse():
+    """The compacted Schur-complement solve against the full KKT system of the same active
+    set, block-diagonal and dense Hessians, shared and per-element G; the adjoint on the
+    forward's factorization equals a fresh one; ADMM's shared-inverse path gives the same
+    active-set guess as the per-element one."""
+    from guardian_policy.coop import active_set as aset
+
+    rng = np.random.default_rng(11)
+    Bsz, nb, k, r = 16, 5, 2, 8
+    n = nb * k
+    W = np.stack([_spd(rng, k) for _ in range(Bsz)])
+    P_blk = np.stack([np.kron(np.eye(nb), w) for w in W])
+    P_dense = np.stack([_spd(rng, n) for _ in range(Bsz)])
+    q, lb, ub = rng.normal(size=(Bsz, n)), -rng.uniform(0.2, 1, (Bsz, n)), rng.uniform(0.2, 1, (Bsz, n))
+    l, u = -rng.uniform(0.1, 1, (Bsz, r)), rng.uniform(0.1, 1, (Bsz, r))
+    s_box = rng.choice(np.array([-1, 0, 0, 0, 1], np.int8), (Bsz, n))
+    s_row = rng.choice(np.array([-1, 0, 0, 0, 0, 0, 1], np.int8), (Bsz, r))
+    s_row[0] = 0  # no active row at all in one element
+    for P, block in ((P_blk, k), (P_dense, 0)):
+        for G in (rng.normal(size=(1, r, n)), rng.normal(size=(Bsz, r, n))):
+            pt = aset.kkt_solve(P, q, lb, ub, G, l, u, s_box, s_row, block)
+            for b in range(Bsz):
+                fx, ar = np.flatnonzero(s_box[b]), np.flatnonzero(s_row[b])
+                Gb = G[0] if G.shape[0] == 1 else G[b]
+                E = np.vstack([np.eye(n)[fx], Gb[ar]])
+                e = np.concatenate([np.where(s_box[b, fx] > 0, ub[b, fx], lb[b, fx]),
+                                    np.where(s_row[b, ar] > 0, u[b, ar], l[b, ar])])
+                K = np.block([[P[b], E.T], [E, np.zeros((len(e), len(e)))]])
+                sol = np.linalg.solve(K, np.concatenate([-q[b], e]))
+                np.testing.assert_allclose(pt.x[b], sol[:n], atol=1e-9)
+                np.testing.assert_allclose(pt.mu[b, fx], sol[n:n + len(fx)], atol=1e-9)
+                np.testing.assert_allclose(pt.lam[b, ar], sol[n + len(fx):], atol=1e-9)
+                assert not pt.lam[b, np.flatnonzero(s_row[b] == 0)].any()
+            gx = rng.normal(size=(Bsz, n))
+            fac = aset.kkt_factor(P, G, s_box, s_row, block)
+            reused = aset.kkt_adjoint(P, G, s_box, s_row, pt, gx, block, factor=fac)
+            fresh = aset.kkt_adjoint(P, G, s_box, s_row, pt, gx, block)
+            for name, v in fresh.items():
+                np.testing.assert_allclose(reused[name], v, atol=1e-12, err_msg=name)
+            some = aset.kkt_adjoint(P, G, s_box, s_row, pt, gx, block, want=frozenset({"q"}))
+            assert some["P"] is None and np.array_equal(some["q"], fresh["q"])
+    # ADMM: two distinct Hessians in the batch (the shared inverse) vs per-element G
+    P2 = np.stack([P_blk[0], P_blk[1]] * (Bsz // 2))
+    G = rng.normal(size=(1, r, n))
+    shared = aset.admm_signs(P2, q, lb, ub, G, l, u)
+    per_element = aset.admm_signs(P2, q, lb, ub, np.repeat(G, Bsz, 0), l, u)
+    for a, b in zip(shared, per_element, strict=True):
+        np.testing.assert_array_equal(a, b)

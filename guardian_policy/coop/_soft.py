@@ -45,12 +45,17 @@ def hard_gradients(grads: dict[str, np.ndarray | None], nU: int, r: int
 
     The soft arrays embed the hard ones (``P`` top-left block, ``q``/``lb``/``ub`` first
     ``nU`` entries, ``G`` in both row blocks, ``u`` in the first and ``l`` in the second row
-    block); the other entries are constants, so their gradients are dropped.
+    block); the other entries are constants, so their gradients are dropped. Entries that
+    are None (not asked for) stay None.
     """
-    G = grads["G"]
+    def cut(k: str, *idx: slice) -> np.ndarray | None:
+        v = grads.get(k)
+        return None if v is None else v[(slice(None), *idx)]
+
+    G = grads.get("G")
     return {
-        "P": grads["P"][:, :nU, :nU], "q": grads["q"][:, :nU],
-        "lb": grads["lb"][:, :nU], "ub": grads["ub"][:, :nU],
+        "P": cut("P", slice(nU), slice(nU)), "q": cut("q", slice(nU)),
+        "lb": cut("lb", slice(nU)), "ub": cut("ub", slice(nU)),
         "G": None if G is None else G[:, :r, :nU] + G[:, r:, :nU],
-        "l": grads["l"][:, r:], "u": grads["u"][:, :r],
+        "l": cut("l", slice(r, None)), "u": cut("u", slice(r)),
     }

@@ -21,8 +21,9 @@ each element by the first of these paths that applies (``PATH_*`` codes, ``QPSta
 
 With ``polish``, ProxQP's answers are polished on their active set (multiplier signs) and
 kept polished where that point certifies (``refined``). Every answer is finally clamped on
-the box. ``CoreResult.groups`` records each element's active set, which is what
-``QPSolutionFn`` differentiates (the implicit gradient of the QP for a fixed active set).
+the box. ``CoreResult.groups`` records each element's active set and the factorization
+of its KKT system, which is what ``QPSolutionFn`` differentiates (the implicit gradient of
+the QP for a fixed active set; the backward pass only forms new right-hand sides).
 """
 
 from __future__ import annotations
@@ -36,13 +37,15 @@ import torch
 from guardian_policy.coop import batch_qp
 from guardian_policy.coop._soft import hard_gradients, soft_problem
 from guardian_policy.coop.active_set import (
+    KKTFactor,
     KKTPoint,
     active_signs,
     admm_signs,
     block_size,
     certify,
     kkt_adjoint,
-    kkt_solve,
+    kkt_factor,
+    kkt_point,
     solve_active_set,
 )
 from guardian_policy.coop.batch_qp import PROXQP_INF, BatchSolution, ProxQPSettings
@@ -66,6 +69,15 @@ class Group:
     s_row: np.ndarray | None
     point: KKTPoint
     block: int = 0  # block size of P (active_set.block_size), 0: dense
+    factor: KKTFactor | None = None  # the forward's factorization, reused by the adjoint
+
+    def keep(self, sel: np.ndarray) -> None:
+        """Restrict the group to its members ``sel`` (a boolean mask over ``idx``)."""
+        self.idx, self.P, self.s_box = self.idx[sel], self.P[sel], self.s_box[sel]
+        self.G = self.G if self.G is None or self.G.shape[0] == 1 else self.G[sel]
+        self.s_row = None if self.s_row is None else self.s_row[sel]
+        self.point = KKTPoint(*(a[sel] for a in self.point))
+        self.factor = None if self.factor is None else self.factor.take(sel)
 
 
 @dataclass
@@ -93,11 +105,19 @@ def _take(prob: Arrays, idx: np.ndarray) -> Arrays:
                  for k, a in enumerate(prob))
 
 
+def _solve_set(prob: Arrays, s_box: np.ndarray, s_row: np.ndarray | None,
+               block: int) -> tuple[KKTPoint, KKTFactor]:
+    """KKT point of the active set ``(s_box, s_row)`` of ``prob``, and its factorization."""
+    fac = kkt_factor(prob[0], prob[4], s_box, s_row, block)
+    return kkt_point(fac, *prob, s_box, s_row), fac
+
+
 def _proxqp(prob: Arrays, settings: ProxQPSettings, polish: bool, solver: HardSolver,
             block: int = 0) -> tuple[np.ndarray, BatchSolution, np.ndarray,
-                                     np.ndarray | None, np.ndarray | None, KKTPoint | None]:
+                                     np.ndarray | None, np.ndarray | None, KKTPoint | None,
+                                     KKTFactor | None]:
     """ProxQP on ``prob``; returns ``x``, the solution, ``refined`` and the active set
-    (its KKT point only with ``polish``)."""
+    (its KKT point and factorization only with ``polish``)."""
     # only the row bounds can be infinite (u_min/u_max are finite, the soft slack's ub is
     # handled by ProxQP's own infinity); ProxQP wants them as +-PROXQP_INF
     P, q, lb, ub, G, l, u = prob
@@ -105,12 +125,12 @@ def _proxqp(prob: Arrays, settings: ProxQPSettings, polish: bool, solver: HardSo
         l, u = np.maximum(l, -PROXQP_INF), np.minimum(u, PROXQP_INF)
     sol = solver(P, q, lb, np.minimum(ub, PROXQP_INF), G, l, u, settings)
     if not polish:
-        return sol.x, sol, np.zeros(len(sol.x), bool), None, None, None
+        return sol.x, sol, np.zeros(len(sol.x), bool), None, None, None, None
     s_box = active_signs(sol.z_box)
     s_row = active_signs(sol.z_row) if prob[4] is not None else None
-    pt = kkt_solve(*prob, s_box, s_row, block)
+    pt, fac = _solve_set(prob, s_box, s_row, block)
     ok = certify(*prob, s_box, s_row, pt, tol=1e-7)
-    return np.where(ok[:, None], pt.x, sol.x), sol, ok, s_box, s_row, pt
+    return np.where(ok[:, None], pt.x, sol.x), sol, ok, s_box, s_row, pt, fac
 
 
 def solve_core(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
@@ -155,8 +175,8 @@ def solve_core(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         s_box = np.where(x_cf > ub, 1, np.where(x_cf < lb, -1, 0)).astype(np.int8)
         path[:], solved[:], refined[:] = PATH_CLOSED_FORM, True, True
         if polish:
-            pt = kkt_solve(*prob, s_box, None, block)
-            groups.append(Group(todo, False, P, None, s_box, None, pt, block))
+            pt, fac = _solve_set(prob, s_box, None, block)
+            groups.append(Group(todo, False, P, None, s_box, None, pt, block, fac))
         todo = todo[:0]
     elif shortcut:
         s_box, s_row = admm_signs(*prob)
@@ -164,13 +184,18 @@ def solve_core(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         ok = np.flatnonzero(res.ok)
         x[ok] = res.point.x[ok]
         path[ok], solved[ok], refined[ok] = PATH_ACTIVE_SET, True, True
-        pt = KKTPoint(*(a[ok] for a in res.point))
-        groups.append(Group(ok, False, P[ok], G, res.s_box[ok],
-                            res.s_row[ok] if r else None, pt, block))
+        # one group per factorization the iteration stopped on (each is reused backward)
+        for d, fac in res.factors:
+            sel = res.ok[d]
+            if sel.any():
+                k = d[sel]
+                groups.append(Group(k, False, P[k], G if G is None or G.shape[0] == 1 else G[k],
+                                    res.s_box[k], res.s_row[k] if r else None,
+                                    KKTPoint(*(a[k] for a in res.point)), block, fac.take(sel)))
         todo = np.flatnonzero(~res.ok)
     if todo.size:
         sub = prob if todo.size == Bsz else _take(prob, todo)
-        x_h, sol, ok, s_box, s_row, pt = _proxqp(sub, hard, polish, solver, block)
+        x_h, sol, ok, s_box, s_row, pt, fac = _proxqp(sub, hard, polish, solver, block)
         need_soft = ~sol.solved if r else np.zeros(len(todo), bool)
         keep = ~need_soft
         k = todo[keep]
@@ -180,17 +205,17 @@ def solve_core(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
             G_k = None if r == 0 else sub[4] if sub[4].shape[0] == 1 else sub[4][keep]
             groups.append(Group(k, False, sub[0][keep], G_k, s_box[keep],
                                 None if s_row is None else s_row[keep],
-                                KKTPoint(*(a[keep] for a in pt)), block))
+                                KKTPoint(*(a[keep] for a in pt)), block, fac.take(keep)))
         if need_soft.any():
             js = todo[need_soft]
             sp = soft_problem(*_take(prob, js), w1, w2)
             b_s = block_size(sp[0], block) if block else 0
-            x_s, sol_s, ok_s, sb_s, sr_s, pt_s = _proxqp(sp, soft, polish, solver, b_s)
+            x_s, sol_s, ok_s, sb_s, sr_s, pt_s, fac_s = _proxqp(sp, soft, polish, solver, b_s)
             x[js], solved[js], refined[js] = x_s[:, :n], sol_s.solved | ok_s, ok_s
             path[js] = PATH_PROXQP_SOFT
             iters[js] += sol_s.iterations
             if polish:
-                groups.append(Group(js, True, sp[0], sp[4], sb_s, sr_s, pt_s, b_s))
+                groups.append(Group(js, True, sp[0], sp[4], sb_s, sr_s, pt_s, b_s, fac_s))
     bad = ~np.isfinite(x).all(-1)
     if bad.any():
         # never NaN: the box-free optimum, then the box (its gradient: that of the clamp)
@@ -204,13 +229,10 @@ def solve_core(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
         for g in groups:  # the fallback answer replaces the failed one's gradient
             keep = ~np.isin(g.idx, jb)
             if not keep.all():
-                g.idx, g.P, g.s_box = g.idx[keep], g.P[keep], g.s_box[keep]
-                g.G = g.G if g.G is None or g.G.shape[0] == 1 else g.G[keep]
-                g.s_row = None if g.s_row is None else g.s_row[keep]
-                g.point = KKTPoint(*(a[keep] for a in g.point))
+                g.keep(keep)
         if polish:
-            pt = kkt_solve(P[jb], q[jb], lb[jb], ub[jb], None, None, None, s_box, None)
-            groups.append(Group(jb, False, P[jb], None, s_box, None, pt))
+            pt, fac = _solve_set((P[jb], q[jb], lb[jb], ub[jb], None, None, None), s_box, None, 0)
+            groups.append(Group(jb, False, P[jb], None, s_box, None, pt, 0, fac))
     x_box = np.clip(x, lb, ub)
     clamped = (np.abs(x_box - x) > 1e-9).any(-1)
     return CoreResult(x_box, path, solved, refined, clamped, iters, groups)
@@ -235,24 +257,28 @@ class QPSolutionFn(torch.autograd.Function):
         res, n = ctx.res, ctx.n
         Bsz = gx.shape[0]
         gx = gx.detach().numpy()
-        acc = {"P": np.zeros((Bsz, n, n)), "q": np.zeros((Bsz, n)), "lb": np.zeros((Bsz, n)),
-               "ub": np.zeros((Bsz, n))}
+        names = ("P", "q", "lb", "ub", "G", "l", "u")
+        # only what autograd asks for: the outer products of dP and dG cost most
+        want = frozenset(k for k, need in zip(names, ctx.needs_input_grad, strict=False) if need)
+        shapes = {"P": (Bsz, n, n), "q": (Bsz, n), "lb": (Bsz, n), "ub": (Bsz, n)}
         if ctx.G_shape is not None:
             r = ctx.G_shape[1]
-            acc |= {"G": np.zeros((Bsz, r, n)), "l": np.zeros((Bsz, r)), "u": np.zeros((Bsz, r))}
+            shapes |= {"G": (Bsz, r, n), "l": (Bsz, r), "u": (Bsz, r)}
+        acc = {k: np.zeros(shp) for k, shp in shapes.items() if k in want}
         for g in res.groups:
             if not g.idx.size:
                 continue
             g_in = gx[g.idx]
             if g.soft:
                 g_in = np.concatenate([g_in, np.zeros((len(g.idx), g.P.shape[1] - n))], -1)
-            grads = kkt_adjoint(g.P, g.G, g.s_box, g.s_row, g.point, g_in, g.block)
+            grads = kkt_adjoint(g.P, g.G, g.s_box, g.s_row, g.point, g_in, g.block,
+                                factor=g.factor, want=want)
             if g.soft:
                 grads = hard_gradients(grads, n, ctx.G_shape[1])
             for k, v in grads.items():
                 if v is not None and k in acc:
                     acc[k][g.idx] += v
-        if ctx.G_shape is not None and ctx.G_shape[0] == 1:
+        if "G" in acc and ctx.G_shape[0] == 1:
             acc["G"] = acc["G"].sum(0, keepdims=True)
-        outs = [acc.get(k) for k in ("P", "q", "lb", "ub", "G", "l", "u")]
+        outs = [acc.get(k) for k in names]
         return (*(None if o is None else torch.from_numpy(o) for o in outs), None, None)

@@ -11,7 +11,8 @@ What is solved how (per batch element; ``QPStatus.path`` says which, codes in ``
 - no model and diagonal weights: the exact closed form (the QP separates per input), for
   any batch size;
 - B = 1 without gradients (the control loop): ProxQP on the hard problem, one persistent
-  ``proxqp.dense.QP`` updated in place and warm-started (``fast_qp``);
+  ``proxqp.dense.QP`` updated in place (``fast_qp``), through a lean step that skips the
+  batch bookkeeping (``CooperativeQP._step``);
 - batches, and anything that needs gradients: a batched, ADMM-seeded active-set step in
   numpy whose answer is kept only where it passes a KKT certificate (then it is the exact
   optimum); ProxQP (``BatchQP`` + ``solve_in_parallel``) solves every element that does not
@@ -30,13 +31,16 @@ What is solved how (per batch element; ``QPStatus.path`` says which, codes in ``
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+import proxsuite
 import torch
 from torch import nn
 
 from guardian_policy.coop import qp_args
+from guardian_policy.coop.active_set import block_entries
 from guardian_policy.coop.batch_qp import ProxQPSettings
 from guardian_policy.coop.condensing import prediction_matrices
 from guardian_policy.coop.fast_qp import NumpyProblem, PersistentProxQP
@@ -44,6 +48,7 @@ from guardian_policy.coop.linear_models import LinearModel
 from guardian_policy.coop.qp_core import (
     PATH_FALLBACK,
     PATH_NAMES,
+    PATH_PROXQP,
     PATH_PROXQP_SOFT,
     CoreResult,
     QPSolutionFn,
@@ -52,6 +57,8 @@ from guardian_policy.coop.qp_core import (
 from guardian_policy.utils.checks import check_range, check_tensor
 
 __all__ = ["PATH_NAMES", "CooperativeQP", "QPResult", "QPStatus"]
+
+_SOLVED = proxsuite.proxqp.PROXQP_SOLVED
 
 
 class QPStatus(NamedTuple):
@@ -200,6 +207,9 @@ class CooperativeQP(nn.Module):
         # gradient-free fast path: cached numpy condensing and a persistent B = 1 ProxQP
         self._np_problem = NumpyProblem(horizon)
         self._single = PersistentProxQP()
+        # the control-loop step (``_step``): ProxQP on the hard problem, as the general
+        # path does at B = 1 without gradients, minus its checks' and bookkeeping's cost
+        self._step_ok = self.has_model and refine != "always"
 
     @classmethod
     def from_model(cls, model: LinearModel, horizon: int, Q_h: object, Q_G: object,
@@ -249,6 +259,10 @@ class CooperativeQP(nn.Module):
             ``(B, m)`` on ``u_pilot``'s device and dtype, or a ``QPResult`` if a ``return_*``
             flag is set.
         """
+        if self._step_ok and not overrides:
+            out = self._step(u_pilot, u_guardian, intervention, x0, return_plan, return_status)
+            if out is not None:
+                return out
         Bsz = u_pilot.shape[0]
         u_R = self._plan_input("u_pilot", u_pilot, None)
         u_G = self._plan_input("u_guardian", u_guardian, Bsz)
@@ -291,6 +305,63 @@ class CooperativeQP(nn.Module):
             return action
         status = self._status(res, prob, u_pilot.device) if return_status else None
         return QPResult(action, plan if return_plan else None, status)
+
+    def _step(self, u_pilot: object, u_guardian: object, intervention: object, x0: object,
+              return_plan: bool, return_status: bool) -> torch.Tensor | QPResult | None:
+        """``forward`` at B = 1 without gradients (the control loop) on plain inputs.
+
+        The same ProxQP solve of the same hard problem as the general path, without torch
+        ops or per-batch bookkeeping (~40 us against ~180 us around a ~120 us solve).
+        Returns None where anything is not plain: other shapes or dtypes, non-finite
+        values, ``I`` outside [0, 1], per-batch parameters or gradients needed; the general
+        path then checks and words the error. Where ProxQP does not report the hard
+        problem solved, ``solve_core`` takes over (the softened problem).
+        """
+        H, m = self.horizon, self.m
+        uR = _step_array(u_pilot, ((1, m), (1, H, m)))
+        uG = _step_array(u_guardian, ((1, m), (1, H, m)))
+        I = _step_array(intervention, ((1,),))
+        x = _step_array(x0, ((1, self.n),))
+        if uR is None or uG is None or I is None or x is None:
+            return None
+        I = float(I[0])
+        # NaN or inf anywhere makes the sum non-finite (a finite overflow only costs the
+        # general path's exact check)
+        if not (0.0 <= I <= 1.0
+                and math.isfinite(float(uR.sum()) + float(uG.sum()) + float(x.sum()))):
+            return None
+        p = self._params({}, 1)
+        if torch.is_grad_enabled() and (
+                any(t.requires_grad for t in (u_pilot, u_guardian, intervention, x0))
+                or any(t.requires_grad for t in p.values())):
+            return None
+        prob = self._np_problem.step(p, uR, uG, I, x)
+        if prob is None:
+            return None
+        res = self._single.solve_one(prob.P, prob.q, prob.parts["G"], prob.lo, prob.hi,
+                                     self.hard_settings)
+        U = np.array(res.x)
+        core = None
+        if res.info.status == _SOLVED and math.isfinite(float(U.sum())):
+            U_box = np.minimum(np.maximum(U, prob.parts["lb"][0]), prob.parts["ub"][0])
+        else:  # the soft problem (or the fallback): the general core, which takes ProxQP's
+            # hard answer from the persistent problem instead of solving it again
+            core = solve_core(*prob.arrays(), **self._core_kwargs(1, polish=False))
+            U_box = core.x[0]
+        plan = torch.from_numpy(U_box.reshape(1, H, m))
+        if u_pilot.dtype != torch.float64 or not u_pilot.is_cpu:
+            plan = plan.to(device=u_pilot.device, dtype=u_pilot.dtype)
+        action = plan.select(1, 0)
+        if not (return_plan or return_status):
+            return action
+        if not return_status:
+            return QPResult(action, plan if return_plan else None, None)
+        if core is None:
+            core = CoreResult(U_box[None], np.full(1, PATH_PROXQP, np.int8), np.ones(1, bool),
+                              np.zeros(1, bool), np.array([np.abs(U_box - U).max() > 1e-9]),
+                              np.array([res.info.iter], np.int64))
+        return QPResult(action, plan if return_plan else None,
+                        self._status(core, prob.arrays(), u_pilot.device))
 
     def _core_kwargs(self, Bsz: int, polish: bool) -> dict:
         # B = 1 without gradients is the control loop: ProxQP on a persistent problem.
@@ -337,7 +408,6 @@ class CooperativeQP(nn.Module):
         if "u_min" in overrides or "u_max" in overrides:
             self._check_box(p["u_min"].detach(), p["u_max"].detach())
         if self.has_model:
-            model_given = any(k in overrides for k in ("A", "B", "C"))
             n, pd = self.n, self.p
             for name, rows, cols in (("A", n, n), ("B", n, m), ("C", pd, n)):
                 v = overrides.get(name)
@@ -347,16 +417,27 @@ class CooperativeQP(nn.Module):
                 v = overrides.get(name)
                 p[name] = (getattr(self, name).to("cpu", torch.float64) if v is None
                            else qp_args.bound_vector(name, v, pd, allow_inf=True))
-            if model_given:
-                p["Phi"], p["Gamma"] = prediction_matrices(p["A"], p["B"], p["C"], self.horizon)
-            else:
-                p["Phi"] = self._Phi.to("cpu", torch.float64)
-                p["Gamma"] = self._Gamma.to("cpu", torch.float64)
+            p["Phi"], p["Gamma"] = self._condensed(p["A"], p["B"], p["C"])
         elif any(k in overrides for k in ("A", "B", "C", "y_min", "y_max")):
             raise ValueError("A, B, C, y_min, y_max overrides need a layer built with a model.")
         for name, t in p.items():
             qp_args.batch_of(name, t, Bsz)
         return p
+
+    def _condensed(self, A: torch.Tensor, B: torch.Tensor, C: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``prediction_matrices`` of the current ``A, B, C``, recomputed only when one of
+        them is another tensor or was edited in place (the cache holds the tensors, so
+        their ids stay theirs); never cached where autograd records them (a graph serves
+        one backward)."""
+        if A.requires_grad or B.requires_grad or C.requires_grad:
+            return prediction_matrices(A, B, C, self.horizon)
+        key = tuple((id(t), t._version) for t in (A, B, C))
+        cached = self.__dict__.get("_condensed_cache")
+        if cached is None or cached[0] != key:
+            cached = (key, (A, B, C), prediction_matrices(A, B, C, self.horizon))
+            self.__dict__["_condensed_cache"] = cached
+        return cached[2]
 
     def _solve_grad(self, u_R: torch.Tensor, u_G: torch.Tensor, I: torch.Tensor,
                     x0: torch.Tensor | None, p: dict
@@ -369,7 +450,11 @@ class CooperativeQP(nn.Module):
         nU = H * m
         Q_h, Q_G = p["Q_h"], p["Q_G"]
         W = Q_h + I.view(-1, 1, 1) * Q_G  # (B, m, m): Hessian block of every step
-        P = torch.einsum("hk,bij->bhikj", torch.eye(H, dtype=W.dtype), W).reshape(Bsz, nU, nU)
+        # block diagonal, one W per step, by one scatter: forward and backward ~0.3 ms at
+        # B = 256, against ~1.3 ms for an einsum with eye(H)
+        P = W.new_zeros(Bsz, nU * nU)
+        P[:, torch.from_numpy(block_entries(nU, m)[0])] = W.reshape(Bsz, m * m).repeat(1, H)
+        P = P.view(Bsz, nU, nU)
         q = -(u_R @ Q_h.transpose(-1, -2) + I.view(-1, 1, 1) * (u_G @ Q_G.transpose(-1, -2)))
         q = q.reshape(Bsz, nU)
         lb = p["u_min"].repeat(1, H).expand(Bsz, nU)
@@ -399,3 +484,14 @@ class CooperativeQP(nn.Module):
                       iterations=res.iterations, path=res.path.astype(np.int64))
         return QPStatus(**{k: torch.from_numpy(np.ascontiguousarray(v)).to(device)
                            for k, v in arrays.items()})
+
+
+def _step_array(t: object, shapes: tuple[tuple[int, ...], ...]) -> np.ndarray | None:
+    """A float64 numpy view of ``t`` if it is a floating tensor of one of ``shapes``."""
+    if not isinstance(t, torch.Tensor) or t.shape not in shapes or not t.is_floating_point():
+        return None
+    if t.requires_grad:
+        t = t.detach()
+    if t.dtype != torch.float64 or not t.is_cpu:
+        t = t.to(device="cpu", dtype=torch.float64)
+    return t.numpy()
