@@ -20,14 +20,12 @@ stick holds the climb rate and the model needs no constant term.
 
 from __future__ import annotations
 
-import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from guardian_policy.coop.condensing import simulate
+from guardian_policy.coop import identification
 from guardian_policy.coop.linear_models import LinearModel, fit_linear_model
 
 MODEL_PATH = Path(__file__).resolve().parent / "models" / "fixed_wing_f16.json"
@@ -83,57 +81,28 @@ def log_transitions(seeds: list[int], excitation: float = 0.25, env_kwargs: dict
 
 def validate(model: LinearModel, episodes: list, horizon: int = 10) -> dict:
     """One-step R^2 per state and open-loop RMSE over ``horizon`` steps, per state."""
-    A, B = model.A, model.B
-    r2, errs = [], []
-    for ep_x, ep_u in episodes:
-        x = torch.as_tensor(ep_x, dtype=torch.float64)
-        u = torch.as_tensor(ep_u, dtype=torch.float64)
-        pred = x[:-1] @ A.T + u @ B.T
-        r2.append((x[1:], pred))
-        starts = range(0, len(u) - horizon, horizon)
-        for k in starts:
-            y = simulate(A[None], B[None], torch.eye(A.shape[0], dtype=torch.float64)[None],
-                         x[k][None], u[k:k + horizon][None])[0]
-            errs.append((y - x[k + 1:k + horizon + 1]).numpy())
-    true = torch.cat([t for t, _ in r2])
-    pred = torch.cat([p for _, p in r2])
-    ss_res = ((true - pred) ** 2).sum(0)
-    ss_tot = ((true - true.mean(0)) ** 2).sum(0)
-    rmse = np.sqrt(np.mean(np.concatenate(errs) ** 2, axis=0)) if errs else np.full(4, np.nan)
-    return {"one_step_r2": dict(zip(STATE_NAMES, (1 - ss_res / ss_tot).tolist(), strict=True)),
-            f"rmse_over_{horizon}_steps": dict(zip(STATE_NAMES, rmse.tolist(), strict=True))}
+    return identification.validate(model, episodes, STATE_NAMES, horizon)
 
 
 def identify(episodes: int = 6, validation_episodes: int = 2, excitation: float = 0.25) -> dict:
     """Fit on ``episodes`` seeds from 20,000, validate on the next ``validation_episodes``."""
-    fit_seeds = list(range(FIRST_SEED, FIRST_SEED + episodes))
-    val_seeds = list(range(FIRST_SEED + episodes, FIRST_SEED + episodes + validation_episodes))
+    fit_seeds, val_seeds = identification.fit_and_validation_seeds(FIRST_SEED, episodes,
+                                                                   validation_episodes)
     log = log_transitions(fit_seeds, excitation)
     x = torch.as_tensor(log["x"])
     y = x[:, [0, 2]]
     model = fit_linear_model(x, torch.as_tensor(log["u"]), torch.as_tensor(log["x_next"]), y, log["dt"])
     held_out = log_transitions(val_seeds, excitation)
-    return {
-        "A": model.A.tolist(), "B": model.B.tolist(), "C": model.C.tolist(), "dt": model.dt,
-        "state": list(STATE_NAMES), "input": ["roll_stick", "pitch_stick"], "output": list(OUTPUT_NAMES),
-        "fit_seeds": fit_seeds, "validation_seeds": val_seeds, "samples": int(len(x)),
-        "excitation": excitation, "validation": validate(model, held_out["episodes"]),
-        "command": f"python -m guardian_policy.coop.identify_fixed_wing --episodes {episodes}",
-    }
+    return identification.model_record(
+        model, STATE_NAMES, ["roll_stick", "pitch_stick"], OUTPUT_NAMES,
+        fit_seeds=fit_seeds, validation_seeds=val_seeds, samples=int(len(x)),
+        excitation=excitation, validation=validate(model, held_out["episodes"]),
+        command=f"python -m guardian_policy.coop.identify_fixed_wing --episodes {episodes}")
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--episodes", type=int, default=6, help="identification flights (default 6)")
-    parser.add_argument("--validation-episodes", type=int, default=2, help="held-out flights (default 2)")
-    parser.add_argument("--excitation", type=float, default=0.25, help="stick excitation (default 0.25)")
-    parser.add_argument("--out", default=str(MODEL_PATH), help="where to write the model JSON")
-    args = parser.parse_args(argv)
-    record = identify(args.episodes, args.validation_episodes, args.excitation)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
-    print(json.dumps(record["validation"], indent=2))
-    return record
+    return identification.main(argv, __doc__.split("\n")[0], identify, MODEL_PATH, 6, 2, [
+        ("--excitation", float, 0.25, "stick excitation")])
 
 
 if __name__ == "__main__":

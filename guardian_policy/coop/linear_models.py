@@ -12,17 +12,25 @@ constructor             state / input / output                 source
 ======================  =====================================  ===========================
 
 ``fixed_wing_model`` (CanyonRun, JSBSim): roll/pitch stick to bank, roll rate, height and
-climb rate, identified by :mod:`~guardian_policy.coop.identify_fixed_wing` with the
-procedure below. ``quadrotor_velocity_model`` (ForestTarget, RotorPy) stays a hook until
-that environment exists: inventing "identified" matrices would only hide that.
+climb rate, identified by :mod:`~guardian_policy.coop.identify_fixed_wing`.
+``quadrotor_velocity_model`` (ForestTarget, RotorPy Hummingbird): the env's four velocity
+and yaw-rate commands to position offsets, height, velocities, yaw offset and tilt in the
+heading frame frozen at the QP step, identified by
+:mod:`~guardian_policy.coop.identify_quadrotor`. Both with the procedure below (shared
+parts in :mod:`~guardian_policy.coop.identification`); their JSON files in
+``guardian_policy/coop/models/`` record the command, the seeds and the held-out errors, and
+:func:`load_identified_model` reads them.
 
 Identification procedure:
 
-1. Fly the environment with the scripted baseline plus a persistently exciting input
-   (for example a pseudo-random binary sequence of +-20 % of the input range on each
-   channel) at the control period ``dt`` the policy runs at; log ``x_k``, ``u_k``,
-   ``x_{k+1}`` and the constrained outputs ``y_k`` around the trim condition.
-2. Call ``fit_linear_model(x, u, x_next, y, dt)``: least squares for ``[A B]`` and ``C``.
+1. Fly the environment with a persistently exciting input at the control period ``dt``
+   the policy runs at (fixed wing: the scripted baseline plus a random binary sequence of
+   +-25 % of the stick range on each channel; quadrotor: random piecewise-constant
+   commands over the whole action range); log ``x_k``, ``u_k``, ``x_{k+1}`` and the
+   constrained outputs ``y_k`` around the trim condition.
+2. Call ``fit_linear_model(x, u, x_next, y, dt)``: least squares for ``[A B]`` and ``C``
+   (``integrators=`` holds the columns of states the dynamics do not depend on, positions
+   and headings, at the identity's).
 3. Validate on held-out episodes with ``condensing.simulate`` over the QP horizon ``H_p``
    and record the horizon prediction error next to the model (the output bounds of the
    QP should be tightened by that error).
@@ -30,6 +38,7 @@ Identification procedure:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -110,7 +119,7 @@ def double_integrator(dt: float = 0.1, dims: int = 1, *, dtype: torch.dtype = to
 
 
 def fit_linear_model(x: torch.Tensor, u: torch.Tensor, x_next: torch.Tensor, y: torch.Tensor,
-                     dt: float) -> LinearModel:
+                     dt: float, integrators: Sequence[int] = ()) -> LinearModel:
     """Least-squares identification of ``A``, ``B``, ``C`` from logged transitions.
 
     Solves ``min ||x_next - [A B] [x; u]||`` and ``min ||y - C x||`` over all samples.
@@ -121,6 +130,10 @@ def fit_linear_model(x: torch.Tensor, u: torch.Tensor, x_next: torch.Tensor, y: 
         x_next: next states ``(N, n)``.
         y: outputs at ``x`` ``(N, p)``.
         dt: sampling period of the log in seconds.
+        integrators: states on which the dynamics do not depend (positions, a heading
+            offset: the physics is invariant to translations and turns): their columns of
+            ``A`` are held at the identity's, so that they only integrate, and the other
+            columns and ``B`` are fitted to ``x_next - x[:, integrators]`` on those rows.
 
     Returns:
         The fitted ``LinearModel`` (float64).
@@ -140,11 +153,39 @@ def fit_linear_model(x: torch.Tensor, u: torch.Tensor, x_next: torch.Tensor, y: 
         )
     if N < n + u.shape[1]:
         raise ValueError(f"x must hold at least n + m = {n + u.shape[1]} samples. Got {N}.")
-    Z = torch.cat([x, u], 1).double()
-    AB = torch.linalg.lstsq(Z, x_next.double()).solution.T  # (n, n + m)
+    fixed = sorted({int(i) for i in integrators})
+    if any(not 0 <= i < n for i in fixed):
+        raise ValueError(f"integrators must be state indices in [0, {n}). Got {list(integrators)}.")
+    free = [i for i in range(n) if i not in fixed]
+    E = torch.zeros(n, n, dtype=torch.float64)
+    E[fixed, fixed] = 1.0
+    Z = torch.cat([x[:, free], u], 1).double()
+    AB = torch.zeros(n, n + u.shape[1], dtype=torch.float64)
+    AB[:, free + list(range(n, n + u.shape[1]))] = torch.linalg.lstsq(
+        Z, x_next.double() - x.double() @ E).solution.T  # (n, n - len(fixed) + m)
+    AB[:, :n] += E
     C = torch.linalg.lstsq(x.double(), y.double()).solution.T  # (p, n)
     return LinearModel(A=AB[:, :n].contiguous(), B=AB[:, n:].contiguous(), C=C.contiguous(),
                        dt=dt)
+
+
+def load_identified_model(name: str, dt: float) -> LinearModel:
+    """An identified model shipped in ``guardian_policy/coop/models/<name>.json``.
+
+    Raises:
+        ValueError: ``dt`` differs from the control period it was identified at (the JSON's
+            ``"command"`` says how to identify another).
+    """
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent / "models" / f"{name}.json"
+    data = json.loads(path.read_text())
+    if abs(float(dt) - float(data["dt"])) > 1e-9:
+        raise ValueError(f"dt must be {data['dt']} s, the period the model was identified at. "
+                         f"Got {dt}. Identify another with {data['command'].split(' --')[0]}.")
+    t = {k: torch.tensor(data[k], dtype=torch.float64) for k in ("A", "B", "C")}
+    return LinearModel(A=t["A"], B=t["B"], C=t["C"], dt=float(data["dt"]))
 
 
 def fixed_wing_model(dt: float = 0.05) -> LinearModel:
@@ -158,29 +199,42 @@ def fixed_wing_model(dt: float = 0.05) -> LinearModel:
     Raises:
         ValueError: ``dt`` differs from the control period the model was identified at.
     """
-    import json
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent / "models" / "fixed_wing_f16.json"
-    data = json.loads(path.read_text())
-    if abs(float(dt) - float(data["dt"])) > 1e-9:
-        raise ValueError(f"dt must be {data['dt']} s, the period the model was identified at. Got {dt}. "
-                         "Identify another with python -m guardian_policy.coop.identify_fixed_wing.")
-    t = {k: torch.tensor(data[k], dtype=torch.float64) for k in ("A", "B", "C")}
-    return LinearModel(A=t["A"], B=t["B"], C=t["C"], dt=float(data["dt"]))
+    return load_identified_model("fixed_wing_f16", dt)
 
 
-def quadrotor_velocity_model(dt: float) -> LinearModel:
-    """Hook: quadrotor velocity commands to position (ForestTarget, RotorPy).
+def quadrotor_velocity_model(dt: float = 0.1) -> LinearModel:
+    """Quadrotor velocity commands to position, ForestTarget Hummingbird (RotorPy).
 
-    Not available until the ForestTarget environment exists. A first-order velocity loop
-    ``v_{k+1} = a v_k + (1 - a) v_cmd`` with ``a`` identified by ``fit_linear_model`` is the
-    expected structure.
+    Identified from ForestTarget-v0 flights (default ``control_rate=10`` Hz, so ``dt =
+    0.1`` s) under random piecewise-constant commands by
+    :mod:`~guardian_policy.coop.identify_quadrotor`; its JSON,
+    ``guardian_policy/coop/models/quadrotor_hummingbird.json``, records the command, the
+    seeds and the held-out figures (one-step R^2 >= 0.98 for offsets, height, velocities
+    and yaw; open-loop RMSE over 1 s: 0.06 m forward and right, 0.05 m height, 0.2 m/s
+    velocities, 0.06 rad yaw). The frame is the heading frame frozen at the step the QP
+    solves at (level, turned by the yaw then, origin at the drone then):
+
+    ======  ==============================================  ================================
+    index   state ``x`` (n = 9)                             ``x0`` at a QP step
+    ======  ==============================================  ================================
+    0       forward offset (m)                              0
+    1       right offset (m)                                0
+    2       height above the ground (m)                     ``observation["state"][2]``
+    3-5     velocity forward, right, up (m/s)               ``observation["state"][3:6]``
+    6       yaw offset, turning right positive (rad)        0
+    7, 8    roll (right down +), pitch (nose up +) (rad)    ``observation["state"][6:8]``
+    ======  ==============================================  ================================
+
+    Input ``u`` (m = 4): the env's action in [-1, 1], forward, right and up velocity and
+    yaw rate (right positive), scaled by the env's default ``max_speed`` (3, 1.5, 1.5 m/s)
+    and ``max_yaw_rate_deg`` (60). Output ``y = C x`` (p = 3): forward offset, right offset,
+    height, the quantities the forest's safety set bounds (trees, ground, ceiling).
+    ``identify_quadrotor.quadrotor_state(observation)`` builds ``x0``.
+
+    The commands are velocities in the heading frame of the moment, which turns with the
+    yaw: the model's frozen frame ignores that rotation (its 1 s error includes it).
 
     Raises:
-        NotImplementedError: always, for now.
+        ValueError: ``dt`` differs from 0.1 s, the control period the model was identified at.
     """
-    raise NotImplementedError(
-        "quadrotor_velocity_model needs the ForestTarget environment to identify it from; "
-        "see guardian_policy.coop.linear_models for the procedure (fit_linear_model)."
-    )
+    return load_identified_model("quadrotor_hummingbird", dt)
