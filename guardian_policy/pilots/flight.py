@@ -1,7 +1,30 @@
-"""One flight of a pilot in an environment: the loop every evaluation and report shares."""
+"""One flight of a pilot in an environment: the loop every evaluation and report shares.
+
+What an episode record holds beyond the common figures (``seed``, ``reward``, ``steps``,
+``crash``, ``crash_cause``, ``distracted_fraction``) is what the env's ``info`` reports at
+the episode's end: each entry of :data:`INFO_FIELDS` is recorded when the info carries its
+key, so an env declares its figures by its info, and this loop names no env.
+
+======================  ======================  =====  ======================================
+record key              info key                type   reported by
+======================  ======================  =====  ======================================
+``caught``              ``waypoints_caught``    int    CanyonRun: waypoints caught
+``total``               ``waypoints_total``     int    CanyonRun: waypoints in the canyon
+``distance``            ``distance``            float  CanyonRun: metres along the centerline
+``success``             ``success``             bool   ForestTarget: reached the chair
+``max_deviation``       ``max_deviation``       float  ForestTarget: the paper's max(d) (m),
+                                                       from the straight start -> chair line
+``max_speed``           ``max_speed``           float  ForestTarget: the paper's max(v) (m/s)
+``distance_to_target``  ``distance_to_target``  float  ForestTarget: metres left to the chair
+``time``                ``time``                float  ForestTarget: flight time (s)
+``start``               ``start_index``         int    ForestTarget: start point 0-3
+``season``              ``season``              str    ForestTarget: the forest's palette
+======================  ======================  =====  ======================================
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -10,18 +33,55 @@ from guardian_policy.pilots.base import GazeSample
 
 _NO_GAZE = GazeSample(0.0, float("nan"), float("nan"), False)
 
+#: ``(record key, info key, type)``: recorded from the last step's info when it holds the key.
+INFO_FIELDS: tuple[tuple[str, str, type], ...] = (
+    ("caught", "waypoints_caught", int),
+    ("total", "waypoints_total", int),
+    ("distance", "distance", float),
+    ("success", "success", bool),
+    ("max_deviation", "max_deviation", float),
+    ("max_speed", "max_speed", float),
+    ("distance_to_target", "distance_to_target", float),
+    ("time", "time", float),
+    ("start", "start_index", int),
+    ("season", "season", str),
+)
 
-def fly(pilot: Any, env: Any, seed: int, *, trace: bool = False) -> tuple[dict[str, Any], dict | None]:
+
+def info_figures(info: Mapping[str, Any]) -> dict[str, Any]:
+    """The :data:`INFO_FIELDS` entries ``info`` reports, as record key -> plain Python value."""
+    return {key: kind(info[src]) for key, src, kind in INFO_FIELDS if src in info}
+
+
+def fly(pilot: Any, env: Any, seed: int, *, options: Mapping[str, Any] | None = None,
+        trace: bool = False) -> tuple[dict[str, Any], dict | None]:
     """Fly ``pilot`` (``reset(seed)``, ``act(obs, info)``) in ``env`` from world ``seed``.
+
+    Args:
+        pilot: anything with ``reset(seed)`` and ``act(obs, info) -> action``.
+        env: a gymnasium env.
+        seed: the world seed of ``env.reset``.
+
+    Keyword Args:
+        options: ``env.reset`` options (e.g. ForestTarget's ``{"start": 2, "season":
+            "winter"}``); None: none passed.
+        trace: also return per-step arrays.
 
     Returns:
         ``(record, trace)``. ``record``: ``seed``, ``reward``, ``steps``, ``crash``,
-        ``crash_cause``, ``caught``, ``total`` (waypoints), ``distance`` and
-        ``distracted_fraction`` (share of steps the pilot reported ``distracted``).
+        ``crash_cause``, then the :data:`INFO_FIELDS` the env's info reports (CanyonRun:
+        ``caught``, ``total`` (waypoints), ``distance``; ForestTarget: ``success``,
+        ``max_deviation``, ``max_speed``, ...), then ``distracted_fraction`` (share of steps
+        the pilot reported ``distracted``).
         ``trace`` (with ``trace=True``): per-step arrays ``t`` (T,), ``action`` (T, A),
         ``gaze`` (T, 3) = (x, y, valid), ``distracted`` (T,), ``position`` (T, 3).
     """
-    obs, info = env.reset(seed=int(seed))
+    if options is not None and not isinstance(options, Mapping):
+        raise TypeError(f"options must be a dict of env.reset options or None. Got {type(options).__name__}.")
+    if options is None:
+        obs, info = env.reset(seed=int(seed))
+    else:
+        obs, info = env.reset(seed=int(seed), options=dict(options))
     pilot.reset(int(seed))
     dt = float(getattr(env.unwrapped, "dt", 0.05))
     total, steps, distracted, done = 0.0, 0, 0, False
@@ -48,9 +108,7 @@ def fly(pilot: Any, env: Any, seed: int, *, trace: bool = False) -> tuple[dict[s
         "steps": steps,
         "crash": bool(info.get("crash", False)),
         "crash_cause": str(info.get("crash_cause", "")),
-        "caught": int(info.get("waypoints_caught", 0)),
-        "total": int(info.get("waypoints_total", 0)),
-        "distance": float(info.get("distance", 0.0)),
+        **info_figures(info),
         "distracted_fraction": distracted / max(steps, 1),
     }
     return record, ({k: np.asarray(v) for k, v in log.items()} if trace else None)

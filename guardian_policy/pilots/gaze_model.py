@@ -28,6 +28,12 @@ import numpy as np
 from guardian_policy.pilots.base import GazeSample, sanitize_gaze
 
 
+def _finite(point) -> bool:
+    """``np.all(np.isfinite(point))`` for a gaze target ``(2,)``: plain floats, as it runs
+    several times a control step."""
+    return all(math.isfinite(v) for v in point)
+
+
 class GazeModel:
     """Fixation-saccade process sampled at ``rate_hz``.
 
@@ -86,7 +92,7 @@ class GazeModel:
 
     def _choose_target(self, targets: dict[str, np.ndarray]) -> str | None:
         names = [n for n, w in self.weights.items() if w > 0 and n in targets
-                 and np.all(np.isfinite(targets[n]))]
+                 and _finite(targets[n])]
         if not names:
             return None
         w = np.array([self.weights[n] for n in names], dtype=float)
@@ -118,7 +124,7 @@ class GazeModel:
             start, end, p0, p1 = self.saccade
             frac = (t - start) / max(end - start, 1e-9)
             self.pos = p0 + frac * (p1 - p0)
-        elif self.target in targets and np.all(np.isfinite(targets[self.target])):
+        elif self.target in targets and _finite(targets[self.target]):
             # smooth pursuit: the eye follows the fixated object as it moves in the view
             self.pos = np.asarray(targets[self.target], dtype=float) + self.offset
         elif self.target == "panel":

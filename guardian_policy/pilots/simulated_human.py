@@ -231,9 +231,9 @@ class SimulatedHumanPilot(Pilot):
             base = self._held
         else:
             base = p.gain * self._delayed_intention()
-        command = np.clip(base + self._ou, -1.0, 1.0)
+        command = np.minimum(np.maximum(base + self._ou, -1.0), 1.0)  # np.clip, cheaper per call
         if not (self.distracted or self.reorienting):
-            self._command = np.clip(base, -1.0, 1.0)
+            self._command = np.minimum(np.maximum(base, -1.0), 1.0)
         targets = info.get("gaze_targets", {}) if isinstance(info, dict) else {}
         self.eye.advance(self.t, self.t + self.dt, targets, self.distracted)
         self.t += self.dt

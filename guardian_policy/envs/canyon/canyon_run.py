@@ -394,7 +394,7 @@ class CanyonRunEnv(gym.Env):
         state = np.array([ac.airspeed / ac.cruise_speed, self._h / self._depth, ac.roll,
                           ac.pitch, _wrap(ac.heading - self._psi_c), self._e / self._hw, ac.gamma,
                           ac.p, ac.q], dtype=np.float32)
-        np.clip(state, -STATE_LIMIT, STATE_LIMIT, out=state)
+        np.minimum(np.maximum(state, -STATE_LIMIT, out=state), STATE_LIMIT, out=state)  # np.clip, cheaper
         self._last_obs = {"raycast": img, "state": state}
         return self._last_obs
 
@@ -404,7 +404,7 @@ class CanyonRunEnv(gym.Env):
         # One gather for all the per-sample quantities ahead, with np.interp's arithmetic
         # (slope * offset + value) so the figures are the same as np.interp's.
         sq = np.minimum(s + self._ahead_offsets, w.s[-1])
-        i = np.clip(((sq - w.s[0]) // (w.s[1] - w.s[0])).astype(np.intp), 0, len(w.s) - 2)
+        i = np.minimum(np.maximum(((sq - w.s[0]) // (w.s[1] - w.s[0])).astype(np.intp), 0), len(w.s) - 2)
         tbl = self._ahead_table
         slope = (tbl[i + 1] - tbl[i]) / (w.s[i + 1] - w.s[i])[:, None]
         rows = slope * (sq - w.s[i])[:, None] + tbl[i]  # (K, 9)

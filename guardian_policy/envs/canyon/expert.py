@@ -158,13 +158,14 @@ class CanyonExpert:
         depth = info["depth_ahead"]
         n = len(prof)
         h = np.asarray(h, dtype=np.float64)
-        k = np.clip(np.asarray(ds, dtype=np.float64) / _SPACING - 1.0, 0.0, n - 1.0)
+        # np.minimum/np.maximum: np.clip's result, without its Python-level dispatch
+        k = np.minimum(np.maximum(np.asarray(ds, dtype=np.float64) / _SPACING - 1.0, 0.0), n - 1.0)
         k = np.broadcast_to(k, h.shape)
         i = np.minimum(k.astype(np.intp), n - 2)
         t = k - i
         rows = prof[i] + t[:, None] * (prof[i + 1] - prof[i])  # (m, levels)
         x = h / (depth[i] + t * (depth[i + 1] - depth[i]))
-        j = np.clip(np.searchsorted(_LEVELS, x, side="right") - 1, 0, len(_LEVELS) - 2)
+        j = np.minimum(np.maximum(np.searchsorted(_LEVELS, x, side="right") - 1, 0), len(_LEVELS) - 2)
         m = np.arange(len(x))
         y0, y1 = rows[m, j], rows[m, j + 1]
         inner = (y1 - y0) / (_LEVELS[j + 1] - _LEVELS[j]) * (x - _LEVELS[j]) + y0
@@ -279,11 +280,11 @@ class CanyonExpert:
         ahead = _SPACING * np.arange(0, len(info["depth_ahead"]) + 1)
         depth = np.interp(ds, ahead, np.concatenate([[info["canyon_depth"]],
                                                       info["depth_ahead"]]))
-        h_r = np.clip(h_r, self.floor_margin + 5.0, depth - self.rim_margin - 5.0)
+        h_r = np.minimum(np.maximum(h_r, self.floor_margin + 5.0), depth - self.rim_margin - 5.0)
         hw_ahead = self._half_widths(info, ahead[1:], np.interp(ahead[1:], ds, h_r))
         hw = np.interp(ds, ahead, np.concatenate([[info["half_width"]], hw_ahead]))
         lim = np.maximum(hw - self.wall_margin, 0.0)
-        e_r = np.clip(e_r, -lim, lim)
+        e_r = np.minimum(np.maximum(e_r, -lim), lim)
         floor_z = np.concatenate([[info["position"][2] - h], info["centerline_ahead"][:, 2]])
         fz = np.interp(ds, ahead, floor_z)
         behind = ds < 0  # floor behind: extrapolated along the first segment's slope
@@ -387,4 +388,4 @@ class CanyonExpert:
             # The F-16's differential tail loses roll authority when pulling: roll first.
             dn = min(dn, 0.2)
         pitch_cmd = dn / (NZ_PULL if dn > 0 else NZ_PUSH)
-        return np.clip(np.array([roll_cmd, pitch_cmd], dtype=np.float32), -1.0, 1.0)
+        return np.array([min(max(roll_cmd, -1.0), 1.0), min(max(pitch_cmd, -1.0), 1.0)], dtype=np.float32)
