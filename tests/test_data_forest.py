@@ -27,15 +27,26 @@ STEPS = 12
 
 
 SHAPE = SimpleNamespace(image_shape=(3, 144, 256), action_dim=4)  # what a policy reads
+
+
+def record_tiny_forest(root: Path, episodes: int = 3, steps: int = STEPS):
+    """A tiny ForestTarget expert dataset at ``root`` from the real recipe; ``(cfg, summary)``.
+
+    ``episodes`` short flights (schedule entries 0.., seeds 3000..) of ``steps`` frames each;
+    bursts made frequent so that a 12-step flight holds some. Also used by
+    tests/test_training_forest.py.
+    """
+    cfg = parse_config([str(RECIPE), f"--episodes={episodes}", f"--max_steps={steps}",
+                        f"--dataset.root={root}", "--progress=false",
+                        "--augment.warmup_steps=2", "--augment.start_probability=0.4"])
+    return cfg, record_to(cfg, root, [cfg.seed + i for i in range(cfg.episodes)])
+
+
 @pytest.fixture(scope="module")
 def forest(tmp_path_factory):
     root = tmp_path_factory.mktemp("forest") / "ds"
-    # three short episodes: schedule entries 0-2 (start 0/1/2, spring/autumn/winter);
-    # bursts made frequent so that a 12-step flight holds some
-    cfg = parse_config([str(RECIPE), "--episodes=3", f"--max_steps={STEPS}",
-                        f"--dataset.root={root}", "--progress=false",
-                        "--augment.warmup_steps=2", "--augment.start_probability=0.4"])
-    summary = record_to(cfg, root, [cfg.seed + i for i in range(cfg.episodes)])
+    # three short episodes: schedule entries 0-2 (start 0/1/2, spring/autumn/winter)
+    cfg, summary = record_tiny_forest(root)
     return cfg, root, summary
 
 

@@ -2,18 +2,24 @@
 
 ``guardian-policy train recipes/guardian_canyon_cfc.yaml --optim.lr=1e-3 --steps=500``
 
-Seeds used by training and evaluation (all disjoint):
+Seeds used by training and evaluation (all disjoint within an env; the two envs' worlds
+differ, so CanyonRun 3000..3099 and ForestTarget 3000..3095 do not meet):
 
 =================  ==============================================================
 seeds              used for
 =================  ==============================================================
-0 .. 99            held-out test seeds (the model card's figures); never trained on
-1000 .. 1087       expert demonstrations (``recipes/record_canyon_expert.yaml``)
-1200 .. 1399       DAgger rounds 1 and 2 (``recipes/record_canyon_dagger.yaml``)
-2000 .. 2049       pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
-3000 .. 3099       threshold tuning of the paper experiment (``recipes/experiment_canyon.yaml``)
-5000 .. 5099       closed-loop validation during training (``eval.first_seed``)
->= 10000           the expert's own tuning seeds
+0 .. 99            held-out test seeds (the model cards' figures, the paper experiments'
+                   flights; ForestTarget's expert was evaluated on 0..19); never trained on
+1000 .. 1087       CanyonRun expert demonstrations (``recipes/record_canyon_expert.yaml``)
+1200 .. 1399       CanyonRun DAgger rounds 1 and 2 (``recipes/record_canyon_dagger.yaml``)
+2000 .. 2049       CanyonRun pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
+3000 .. 3099       CanyonRun threshold tuning of the paper experiment (``recipes/experiment_canyon.yaml``)
+3000 .. 3095       ForestTarget expert demonstrations (``recipes/record_forest_expert.yaml``)
+5000 .. 5099       CanyonRun closed-loop validation during training (``eval.first_seed``)
+5100 .. 5199       ForestTarget closed-loop validation during training
+                   (``recipes/guardian_forest_cfc.yaml``; ``eval.reset_options`` cycles the
+                   4 start points x 3 seasons over the episodes)
+>= 10000           the experts' own tuning seeds (both envs)
 =================  ==============================================================
 """
 
@@ -26,7 +32,17 @@ from guardian_policy.policies.configuration_guardian import GuardianConfig
 
 TEST_SEEDS = range(0, 100)
 EXPERT_TUNING_SEEDS_FROM = 10_000
-METRICS = ("reward", "waypoint_fraction", "crash_rate")
+#: Closed-loop figures that can pick the best checkpoint (``eval.metric``), with their
+#: direction: +1 higher is better, -1 lower is better. Which of them an evaluation reports
+#: depends on the env (:data:`guardian_policy.training.evaluation.FIGURES`): CanyonRun has
+#: ``waypoint_fraction``, ForestTarget ``success_rate`` and ``max_deviation``.
+METRICS: dict[str, int] = {
+    "reward": 1,
+    "waypoint_fraction": 1,
+    "crash_rate": -1,
+    "success_rate": 1,
+    "max_deviation": -1,
+}
 
 
 @dataclass
@@ -123,16 +139,25 @@ class EvalConfig:
     episodes: int = 4
     """Validation seeds ``first_seed .. first_seed + episodes - 1``."""
     first_seed: int = 5000
-    """5000..5099: disjoint from the test seeds 0..99, the demonstrations and the expert's tuning."""
+    """CanyonRun 5000..5099, ForestTarget 5100..5199 (the seeds table above): disjoint from the
+    test seeds 0..99, the demonstrations and the experts' tuning."""
     env_id: str = "guardian_policy/CanyonRun-v0"
     env_kwargs: dict[str, Any] = field(
         default_factory=lambda: {"mode": "regular", "aircraft": "f16", "control_rate": 20.0}
     )
     """Keyword arguments of ``gymnasium.make`` (``max_steps`` shortens episodes)."""
-    observation_key: str = "raycast"
-    """Image entry of the env's Dict observation."""
+    observation_key: str | None = None
+    """Image entry of the env's Dict observation the policy reads; None: ``data.image_name``
+    (the recorder names the dataset's image after the env's entry: CanyonRun ``raycast``,
+    ForestTarget ``image``)."""
+    reset_options: list[dict[str, Any]] = field(default_factory=list)
+    """``env.reset`` options of the validation episodes, episode ``i`` taking entry
+    ``i % len`` (as the recorder's ``env.reset_options``); empty: none (CanyonRun).
+    ForestTarget recipes cycle its 4 start points x 3 seasons."""
     metric: str = "reward"
-    """Closed-loop metric that picks the best checkpoint: reward, waypoint_fraction or crash_rate."""
+    """Closed-loop figure that picks the best checkpoint: one of ``METRICS`` the env reports
+    (reward and crash_rate always; waypoint_fraction for CanyonRun; success_rate and
+    max_deviation for ForestTarget). Checked against the env before training."""
     val_batches: int = 20
     """Validation-loss batches per evaluation (0: all)."""
 
@@ -142,7 +167,12 @@ class EvalConfig:
         if self.episodes < 0:
             raise ValueError(f"eval.episodes must be >= 0. Got {self.episodes}.")
         if self.metric not in METRICS:
-            raise ValueError(f"eval.metric must be one of {METRICS}. Got {self.metric!r}.")
+            raise ValueError(f"eval.metric must be one of {tuple(METRICS)}. Got {self.metric!r}.")
+        if not isinstance(self.reset_options, list) or not all(
+            isinstance(o, dict) for o in self.reset_options
+        ):
+            raise ValueError(f"eval.reset_options must be a list of dicts (env.reset options). "
+                             f"Got {self.reset_options!r}.")
         last = self.first_seed + self.episodes - 1
         if self.episodes and (
             self.first_seed < TEST_SEEDS.stop or last >= EXPERT_TUNING_SEEDS_FROM

@@ -28,7 +28,7 @@ from torch import nn
 from guardian_policy.policies.action_heads import masked_mse
 from guardian_policy.training import checkpoint as ckpt
 from guardian_policy.training.augment import augment_images
-from guardian_policy.training.config import TrainConfig
+from guardian_policy.training.config import METRICS, TrainConfig
 from guardian_policy.training.sampling import StepBatchSampler
 
 
@@ -95,6 +95,22 @@ def validation_loss(policy: nn.Module, loader: Any, burn_in: int, max_batches: i
     return total / frames if frames else math.nan
 
 
+def check_eval_metric(cfg: TrainConfig) -> None:
+    """Fail before training when the eval env does not report ``eval.metric``.
+
+    The figures come from one ``reset`` of the env (what its info declares, see
+    :func:`~guardian_policy.training.evaluation.reported_figures`), so a forest recipe
+    asking for ``waypoint_fraction`` fails now rather than at the first evaluation.
+    """
+    from guardian_policy.training.evaluation import episode_options, reported_figures
+
+    e = cfg.eval
+    figures = reported_figures(e.env_id, e.env_kwargs, e.first_seed, episode_options(e.reset_options, 0))
+    if e.metric not in figures:
+        raise ValueError(f"eval.metric must be a figure that {e.env_id} reports, one of "
+                         f"{[f for f in figures if f in METRICS]}. Got {e.metric!r}.")
+
+
 def _prepare_run_dir(cfg: TrainConfig, main: bool) -> Path:
     run_dir = Path(cfg.output_dir)
     if main:
@@ -140,9 +156,12 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         split_episodes,
     )
     from guardian_policy.policies import GuardianPolicy
-    from guardian_policy.training.evaluation import evaluate_policy
+    from guardian_policy.training.evaluation import evaluate_policy, figure_names
 
     t_start = time.perf_counter()
+    eval_key = cfg.eval.observation_key or cfg.data.image_name
+    if cfg.eval.episodes:
+        check_eval_metric(cfg)
     accelerator = Accelerator()
     main, rank, world = accelerator.is_main_process, accelerator.process_index, accelerator.num_processes
     torch.set_num_threads(cfg.num_threads or max(1, (os.cpu_count() or 1) // world))
@@ -234,13 +253,14 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
             if e.episodes:
                 seeds = range(e.first_seed, e.first_seed + e.episodes)
                 res = evaluate_policy(policy, seeds, env_id=e.env_id, env_kwargs=e.env_kwargs,
-                                      observation_key=e.observation_key)
-                for k in ("reward", "crash_rate", "waypoint_fraction", "mean_steps", "wall_s"):
+                                      observation_key=eval_key, reset_options=e.reset_options)
+                # the env's figures (CanyonRun: reward, crash_rate, waypoint_fraction;
+                # ForestTarget: reward, crash_rate, success_rate, max_deviation, max_speed)
+                for k in [*figure_names(res["per_episode"]), "mean_steps", "wall_s"]:
                     record[k] = res[k]
                     writer.add_scalar(f"eval/{k}", res[k], step)
-                sign = -1.0 if e.metric == "crash_rate" else 1.0
                 # ties on the closed-loop metric go to the lower validation loss
-                record["score"] = [sign * res[e.metric], -record.get("val_mse", 0.0)]
+                record["score"] = [METRICS[e.metric] * res[e.metric], -record.get("val_mse", 0.0)]
             else:
                 record["score"] = [-record.get("val_mse", 0.0)]
             policy.train()
