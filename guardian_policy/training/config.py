@@ -20,6 +20,10 @@ seeds              used for
                    (``recipes/guardian_forest_cfc.yaml``; ``eval.reset_options`` cycles the
                    4 start points x 3 seasons over the episodes)
 >= 10000           the experts' own tuning seeds (both envs)
+20000 ..           CanyonRun flights identifying the QP's fixed-wing model
+                   (``python -m guardian_policy.coop.identify_fixed_wing``)
+30000 .. 30099     ForestTarget flights identifying the QP's quadrotor model
+                   (``python -m guardian_policy.coop.identify_quadrotor``)
 =================  ==============================================================
 """
 
