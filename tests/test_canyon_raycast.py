@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
+import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
-import trimesh
 
 from guardian_policy.envs.canyon.raycast import (
     EmbreeScene,

@@ -12,7 +12,8 @@ Each frame (:func:`compose_frame`)::
     +--------------------------------------------------------+
 
 The observation is the ray image (depth in grey, waypoints yellow, obstacles red, as
-:func:`guardian_policy.apps.hud.observation_rgb` draws it), upscaled nearest-neighbour,
+:func:`guardian_policy.apps.hud.observation_rgb` draws it) or, with ``image="rgb"``, a
+camera image shown as it is (ForestTarget's RGB), upscaled nearest-neighbour,
 with the saliency as a translucent heat overlay; the guardian's attention center is a
 magenta cross, the pilot's gaze a cyan circle. Status bar and border turn red while
 ``I >= 0.5`` (the guardian flies) and are green otherwise.
@@ -45,6 +46,7 @@ BAR_H = 28  # status bar height (px)
 TEXT_H = 24  # text line height (px)
 BORDER = 8  # border around the observation (px)
 SALIENCY_ALPHA = 0.6  # opacity of the heat overlay where the saliency peaks
+IMAGE_KINDS = ("raycast", "rgb")  # how compose_frame reads the observation's channels
 
 
 # ------------------------------------------------------------------------------ text
@@ -154,10 +156,14 @@ def _resize_rgb(img: np.ndarray, height: int) -> np.ndarray:
     return np.asarray(Image.fromarray(img).resize((width, height), Image.Resampling.BILINEAR))
 
 
-def _observation_panel(observation: np.ndarray, saliency: np.ndarray | None, scale: int
-                       ) -> np.ndarray:
+def _observation_panel(observation: np.ndarray, saliency: np.ndarray | None, scale: int,
+                       image: str = "raycast") -> np.ndarray:
     """``(3, H, W)`` in [0, 1] (+ saliency) -> ``(H * scale, W * scale, 3)`` uint8."""
-    rgb = observation_rgb(np.clip(observation, 0.0, 1.0).astype(np.float32))  # (H, W, 3)
+    obs = np.clip(observation, 0.0, 1.0).astype(np.float32)
+    if image == "rgb":
+        rgb = (obs.transpose(1, 2, 0) * 255).astype(np.uint8)  # (H, W, 3)
+    else:
+        rgb = observation_rgb(obs)  # (H, W, 3)
     big = np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1).astype(np.float32) / 255.0
     if saliency is not None:
         s = _resize_nearest(saliency, big.shape[0], big.shape[1])
@@ -171,12 +177,13 @@ def _observation_panel(observation: np.ndarray, saliency: np.ndarray | None, sca
 
 def compose_frame(observation: Any, saliency: Any = None, guardian_center: Any = None,
                   pilot_gaze: Any = None, intervention: float = 0.0, chase_rgb: Any = None,
-                  text: str = "", *, scale: int = 16, chase_width: int | None = None
-                  ) -> np.ndarray:
+                  text: str = "", *, scale: int = 16, chase_width: int | None = None,
+                  image: str = "raycast") -> np.ndarray:
     """One video frame (see the module docstring for the layout).
 
     Args:
-        observation: ``(3, H, W)`` ray image in [0, 1] (numpy or torch).
+        observation: ``(3, H, W)`` in [0, 1] (numpy or torch): a ray image, or RGB with
+            ``image="rgb"``.
         saliency: ``(h, w)`` non-negative map (any resolution; drawn over the whole
             observation), or None.
         guardian_center: ``(2,)`` normalized ``(x, y)`` (origin top-left), NaN or None to
@@ -188,6 +195,9 @@ def compose_frame(observation: Any, saliency: Any = None, guardian_center: Any =
         scale: display pixels per observation pixel.
         chase_width: width of the chase panel (px); None: the chase view's own after
             resizing it to the panel height (0 or None without a chase view: no panel).
+        image: ``"raycast"`` (CanyonRun's depth / waypoint / obstacle channels, drawn as
+            :func:`~guardian_policy.apps.hud.observation_rgb` does) or ``"rgb"`` (a camera
+            image, ForestTarget's).
 
     Returns:
         ``(height, width, 3)`` uint8, both even (libx264 needs them so).
@@ -199,6 +209,8 @@ def compose_frame(observation: Any, saliency: Any = None, guardian_center: Any =
         raise ValueError("observation must be finite. Got NaN or inf entries.")
     if not (isinstance(scale, int) and scale >= 1):
         raise ValueError(f"scale must be a positive integer. Got {scale!r}.")
+    if image not in IMAGE_KINDS:
+        raise ValueError(f"image must be one of {IMAGE_KINDS}. Got {image!r}.")
     sal = None
     if saliency is not None:
         sal = _as_array("saliency", saliency)
@@ -211,7 +223,7 @@ def compose_frame(observation: Any, saliency: Any = None, guardian_center: Any =
     guardian = I >= 0.5
     status_rgb = GUARDIAN_RGB if guardian else PILOT_RGB
 
-    panel = _observation_panel(obs, sal, scale)  # (Ph, Pw, 3)
+    panel = _observation_panel(obs, sal, scale, image)  # (Ph, Pw, 3)
     Ph, Pw = panel.shape[:2]
     for name, c, draw, rgb in (("guardian_center", guardian_center, _draw_cross,
                                 GUARDIAN_MARK_RGB),
@@ -269,8 +281,11 @@ class FlightVideoWriter:
 
     Args:
         path: output file; ``.mp4`` (or any ffmpeg container) or ``.gif``.
-        fps: frames per second (the env's control rate for real time: 20 for CanyonRun).
-        scale: display pixels per observation pixel (16: a 19 x 33 ray image is 304 x 528).
+        fps: frames per second (the env's control rate for real time: 20 for CanyonRun,
+            10 for ForestTarget).
+        scale: display pixels per observation pixel (16: a 19 x 33 ray image is 304 x 528;
+            2: a 144 x 256 camera image is 288 x 512).
+        image: how the observation is drawn, ``"raycast"`` or ``"rgb"`` (:func:`compose_frame`).
 
     Examples:
         >>> import numpy as np, tempfile, os
@@ -283,13 +298,16 @@ class FlightVideoWriter:
         (True, 3)
     """
 
-    def __init__(self, path: str | Path, fps: float = 20, scale: int = 16) -> None:
+    def __init__(self, path: str | Path, fps: float = 20, scale: int = 16, image: str = "raycast") -> None:
         self.path = Path(path)
         f = float(fps)
         if not (math.isfinite(f) and f > 0):
             raise ValueError(f"fps must be a positive number. Got {fps}.")
         if not (isinstance(scale, int) and scale >= 1):
             raise ValueError(f"scale must be a positive integer. Got {scale!r}.")
+        if image not in IMAGE_KINDS:
+            raise ValueError(f"image must be one of {IMAGE_KINDS}. Got {image!r}.")
+        self.image = image
         if not self.path.parent.is_dir():
             raise ValueError(f"path must be in an existing folder. Got {str(path)!r} "
                              f"({str(self.path.parent)!r} does not exist).")
@@ -327,7 +345,7 @@ class FlightVideoWriter:
             self._chase_width = self._layout_chase_width(observation, chase_rgb)
         frame = compose_frame(observation, saliency, guardian_center, pilot_gaze,
                               intervention, chase_rgb, text, scale=self.scale,
-                              chase_width=self._chase_width)
+                              chase_width=self._chase_width, image=self.image)
         if self._size is None:
             self._size = frame.shape[:2]
             self._open()

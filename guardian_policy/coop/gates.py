@@ -6,6 +6,8 @@ same signal ``I`` from something else:
 
 - :class:`TimeToCollisionGate`: the prior-work "risk filter", ``I = 1`` while the time to
   collision along the nose is below a threshold (hysteresis and minimum dwell optional);
+- :class:`ObstacleTimeToCollisionGate`: the same filter where the env lists the obstacles
+  near the vehicle instead of giving a depth image (ForestTarget's ``info["obstacles"]``);
 - :class:`RandomGate`: interventions at random with a given long-run rate and mean
   duration; the control that tells whether attention carries information at all;
 - :class:`ConstantGate`: a fixed ``I``, which turns the cooperative QP into a fixed-weight
@@ -32,10 +34,12 @@ from guardian_policy.utils.checks import check_range, check_tensor
 __all__ = [
     "ConstantGate",
     "Gate",
+    "ObstacleTimeToCollisionGate",
     "RandomGate",
     "TimeToCollisionGate",
     "blend_to_intervention",
     "central_window",
+    "obstacle_time_to_collision",
     "time_to_collision",
 ]
 
@@ -337,7 +341,7 @@ class TimeToCollisionGate(_BatchedGate):
         Returns:
             ``I`` ``(B,)`` in {0, 1}, the observation's dtype.
         """
-        B = self._check_batch(observation, state)
+        self._check_batch(observation, state)
         if state is None:
             speed: torch.Tensor | float = self.cruise_speed
         else:
@@ -347,10 +351,15 @@ class TimeToCollisionGate(_BatchedGate):
                                 torch.full_like(speed, self.cruise_speed))
         ttc = time_to_collision(observation, speed, self.max_range,
                                 self.window(observation.shape[-2], observation.shape[-1]))
+        return self._decide(ttc).to(observation.dtype)
+
+    def _decide(self, ttc: torch.Tensor) -> torch.Tensor:
+        """``I`` ``(B,)`` bool from this step's time to collision ``(B,)``: threshold,
+        hysteresis and minimum dwell (every TTC gate decides the same way)."""
+        B = ttc.shape[0]
         if self._on is None:
-            self._on = torch.zeros(B, dtype=torch.bool, device=observation.device)
-            self._since_flip = torch.full((B,), 1 << 40, dtype=torch.int64,
-                                          device=observation.device)
+            self._on = torch.zeros(B, dtype=torch.bool, device=ttc.device)
+            self._since_flip = torch.full((B,), 1 << 40, dtype=torch.int64, device=ttc.device)
         on = self._on
         # Hysteresis: the threshold depends on who flies now.
         want = torch.where(on, ~(ttc > self.threshold_s + self.hysteresis_s),
@@ -361,7 +370,157 @@ class TimeToCollisionGate(_BatchedGate):
         self._since_flip = torch.where(new_on != on, torch.zeros_like(self._since_flip),
                                        self._since_flip)
         self._on, self.last_ttc = new_on, ttc
-        return new_on.to(observation.dtype)
+        return new_on
+
+    __call__ = step
+
+
+# ------------------------------------------------------- time to collision from obstacles
+
+
+def obstacle_time_to_collision(position: Any, velocity: Any, obstacles: Any,
+                               drone_radius: float, half_height: float = 0.0) -> float:
+    """Time until a vehicle flying straight at ``velocity`` touches a listed obstacle or the ground.
+
+    Obstacles are vertical cylinders (ForestTarget's trees, ``info["obstacles"]``): the
+    vehicle's horizontal path ``p + v t`` meets obstacle ``k`` when its distance to the axis
+    falls to ``extent_k + drone_radius``, i.e. the smallest ``t >= 0`` solving
+    ``|p + v t - c_k| = extent_k + drone_radius`` (0 when already inside). The ground
+    (``z = 0``) is met at ``(z - half_height) / -v_z`` while descending.
+
+    Args:
+        position: ``(3,)`` vehicle position (m), z up.
+        velocity: ``(3,)`` world velocity (m/s).
+        obstacles: ``(K, 3+)`` rows ``(x, y, extent, ...)``: axis (m) and horizontal extent
+            (m) within the vehicle's height band; rows with extent <= 0 are ignored.
+        drone_radius: the vehicle's collision radius (m).
+        half_height: half the vehicle's collision height (m), for the ground.
+
+    Returns:
+        Seconds, ``inf`` when nothing is on the path.
+    """
+    import numpy as np
+
+    p = np.asarray(position, dtype=np.float64).reshape(-1)
+    v = np.asarray(velocity, dtype=np.float64).reshape(-1)
+    obs = np.asarray(obstacles, dtype=np.float64)
+    if p.shape != (3,) or v.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(v).all()):
+        raise ValueError(f"position and velocity must be finite (3,) vectors. Got shapes {p.shape}, {v.shape}.")
+    if obs.ndim != 2 or (obs.size and obs.shape[1] < 3):
+        raise ValueError(f"obstacles must have shape (K, 3+) rows (x, y, extent, ...). Got {obs.shape}.")
+    r = _check_nonnegative("drone_radius", drone_radius)
+    ttc = math.inf
+    if v[2] < 0.0:
+        ttc = max(0.0, p[2] - float(half_height)) / -v[2]
+    rows = obs[obs[:, 2] > 0.0] if obs.size else obs.reshape(0, 3)
+    if len(rows):
+        rel = p[:2] - rows[:, :2]  # (K, 2)
+        R = rows[:, 2] + r
+        c = (rel ** 2).sum(1) - R ** 2  # < 0: inside
+        if (c <= 0.0).any():
+            return 0.0
+        a = float(v[:2] @ v[:2])
+        if a > 0.0:
+            b = rel @ v[:2]  # half of the quadratic's b
+            disc = b * b - a * c
+            hit = (disc >= 0.0) & (b < 0.0)  # the path meets the circle, ahead
+            if hit.any():
+                t = (-b[hit] - np.sqrt(disc[hit])) / a
+                ttc = min(ttc, float(t.min()))
+    return float(ttc)
+
+
+class ObstacleTimeToCollisionGate(TimeToCollisionGate):
+    """The risk filter on a list of nearby obstacles (no depth image): ForestTarget's trees.
+
+    ``TTC`` comes from :func:`obstacle_time_to_collision` on each flight's latest env info
+    (``position``, ``velocity``, ``obstacles`` rows ``(x, y, extent, extent_widened)``,
+    ``drone_radius``), which the caller hands over with :meth:`observe` before each
+    :meth:`step`; the decision (threshold, hysteresis, dwell) is
+    :class:`TimeToCollisionGate`'s. The extent used is column ``extent_column`` of the
+    obstacles: 3 by default, ForestTarget's extent within the drone's height band widened
+    by 0.5 m up and down, so that crowns just above or below the path count.
+
+    Args:
+        threshold_s: TTC below which the guardian intervenes (s).
+        extent_column: the obstacles' column with the extent to test.
+        half_height: the vehicle's half collision height (m), for the ground.
+        hysteresis_s, min_dwell_s, dt: as :class:`TimeToCollisionGate`.
+
+    Examples:
+        >>> import numpy as np, torch
+        >>> gate = ObstacleTimeToCollisionGate(2.0, dt=0.1)
+        >>> tree = np.array([[5.0, 0.0, 0.3, 0.3]])  # 5 m ahead, 0.3 m trunk
+        >>> gate.observe([{"position": np.array([0.0, 0, 2]), "velocity": np.array([3.0, 0, 0]),
+        ...                "obstacles": tree, "drone_radius": 0.3}])
+        >>> gate.step(torch.zeros(1, 3, 8, 8)).tolist()  # (5 - 0.6) / 3 = 1.47 s
+        [1.0]
+    """
+
+    def __init__(self, threshold_s: float, *, extent_column: int = 3, half_height: float = 0.1,
+                 hysteresis_s: float = 0.0, min_dwell_s: float = 0.0, dt: float = 0.1) -> None:
+        super().__init__(threshold_s, max_range=1.0, cruise_speed=1.0, hysteresis_s=hysteresis_s,
+                         min_dwell_s=min_dwell_s, dt=dt)
+        if not (isinstance(extent_column, int) and extent_column >= 2):
+            raise ValueError(f"extent_column must be an integer >= 2 (column 2 or later of the obstacles). "
+                             f"Got {extent_column!r}.")
+        self.extent_column = extent_column
+        self.half_height = _check_nonnegative("half_height", half_height)
+        self._ttc: torch.Tensor | None = None
+
+    @classmethod
+    def for_env(cls, env: Any, threshold_s: float, **kw: Any) -> ObstacleTimeToCollisionGate:
+        """A gate for a ForestTarget env (wrapped or not): ``dt`` and the drone's
+        ``half_height`` from ``env.unwrapped``; ``kw`` may override them."""
+        u = getattr(env, "unwrapped", env)
+        try:
+            params = {"dt": float(u.dt), "half_height": float(u.drone.half_height)}
+        except AttributeError as e:
+            raise TypeError(f"env must be a ForestTarget env (with dt and drone.half_height). "
+                            f"Got {type(u).__name__}: {e}.") from None
+        return cls(threshold_s, **{**params, **kw})
+
+    def observe(self, infos: Any) -> None:
+        """Take each flight's latest env info (a list of B dicts) for the next :meth:`step`."""
+        if isinstance(infos, dict) or not hasattr(infos, "__len__"):
+            raise TypeError(f"infos must be a list of env info dicts, one per flight. Got {type(infos).__name__}.")
+        ttc = []
+        for i, info in enumerate(infos):
+            missing = [k for k in ("position", "velocity", "obstacles") if k not in info]
+            if missing:
+                raise ValueError(f"infos[{i}] lacks {missing}: the gate needs ForestTarget's info "
+                                 "(position, velocity, obstacles, drone_radius).")
+            n = int(info.get("obstacles_num", len(info["obstacles"])))
+            rows = self._rows(info["obstacles"], n)
+            ttc.append(obstacle_time_to_collision(info["position"], info["velocity"], rows,
+                                                  float(info.get("drone_radius", 0.0)), self.half_height))
+        self._ttc = torch.tensor(ttc, dtype=torch.float64)
+
+    def _rows(self, obstacles: Any, n: int) -> Any:
+        import numpy as np
+
+        o = np.asarray(obstacles, dtype=np.float64)[:n]
+        if o.ndim != 2 or o.shape[1] <= self.extent_column:
+            raise ValueError(f"obstacles must have more than {self.extent_column} columns. Got shape {o.shape}.")
+        return np.concatenate([o[:, :2], o[:, self.extent_column:self.extent_column + 1]], axis=1)
+
+    def step(self, observation: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
+        """Advance one control step on the TTC of the last :meth:`observe`.
+
+        Args:
+            observation: ``(B, ...)``: gives the batch size, dtype and device only.
+            state: ignored (checked).
+
+        Returns:
+            ``I`` ``(B,)`` in {0, 1}.
+        """
+        B = self._check_batch(observation, state, image=False)
+        if self._ttc is None or self._ttc.shape[0] != B:
+            got = None if self._ttc is None else self._ttc.shape[0]
+            raise RuntimeError(f"call observe(infos) with {B} infos before step(). Got {got}.")
+        dtype = observation.dtype if observation.is_floating_point() else torch.float32
+        ttc = self._ttc.to(device=observation.device, dtype=dtype)
+        return self._decide(ttc).to(dtype)
 
     __call__ = step
 

@@ -4,6 +4,7 @@ Episode records from the runner become ``results.json`` / ``results.md``
 (:func:`write_results`; schema in :mod:`guardian_policy.experiment.results`), partial runs
 are merged with :func:`merge_runs`, figures are drawn by the ``plot_*`` functions.
 
+- :mod:`~guardian_policy.experiment.envs`: what differs between envs (CanyonRun, ForestTarget).
 - :mod:`~guardian_policy.experiment.stats`: bootstrap intervals, Fisher and Mann-Whitney tests.
 - :mod:`~guardian_policy.experiment.summary`: per-condition figures, the paper's numbers.
 - :mod:`~guardian_policy.experiment.results`: writing a run folder.
@@ -12,9 +13,16 @@ are merged with :func:`merge_runs`, figures are drawn by the ``plot_*`` function
 - :mod:`~guardian_policy.experiment.plots`: PNG figures.
 """
 
+from guardian_policy.experiment.envs import (
+    ENVS,
+    ExperimentEnv,
+    experiment_env,
+    forest_reset_options,
+)
 from guardian_policy.experiment.merge import merge_runs
 from guardian_policy.experiment.plots import (
     plot_conditions,
+    plot_field_figures,
     plot_saliency_pairs,
     plot_timeline,
     plot_tradeoff,
@@ -24,7 +32,9 @@ from guardian_policy.experiment.results import build_results, write_results
 from guardian_policy.experiment.stats import bootstrap_ci, fisher_exact_p, mann_whitney_p
 from guardian_policy.experiment.summary import (
     CONDITIONS,
+    FIELD_FIGURES,
     PAPER,
+    PAPER_FIELD,
     summarize,
     sweep_summary,
     to_jsonable,
@@ -32,14 +42,21 @@ from guardian_policy.experiment.summary import (
 
 __all__ = [
     "CONDITIONS",
+    "ENVS",
+    "FIELD_FIGURES",
     "PAPER",
+    "PAPER_FIELD",
+    "ExperimentEnv",
     "bootstrap_ci",
     "build_results",
+    "experiment_env",
     "fisher_exact_p",
+    "forest_reset_options",
     "mann_whitney_p",
     "markdown_report",
     "merge_runs",
     "plot_conditions",
+    "plot_field_figures",
     "plot_saliency_pairs",
     "plot_timeline",
     "plot_tradeoff",

@@ -1,4 +1,5 @@
-"""Configuration of the paper's simulation experiment (``recipes/experiment_canyon.yaml``)."""
+"""Configuration of the paper experiments: the simulation one (``recipes/experiment_canyon.yaml``)
+and the real-drone protocol in simulation (``recipes/experiment_forest.yaml``)."""
 
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ class GatingConfig:
     max_stale_s: float = 0.3
     """Gaze dropouts shorter than this hold the last decision; longer ones hand over (s)."""
     ttc_threshold_s: float | None = None
-    """``risk_filter``: intervene when the raycast time to collision falls under this (s)."""
+    """``risk_filter``: intervene when the time to collision falls under this (s): from the
+    ray image on CanyonRun, from the nearest trees on ForestTarget (the env's ``ttc``)."""
     blend_alpha: float | None = None
     """``linear_blend``: fixed guardian share ``alpha`` of ``u = (1 - alpha) u_R + alpha u_G``."""
     random_rate: dict[str, float] = field(default_factory=dict)
@@ -134,10 +136,11 @@ class ExperimentConfig:
     )
     guardian: str = "canyon_cfc"
     """The guardian ``f_G``: a shipped policy name or a saved-policy folder."""
-    guardian_lstm: str = "canyon_lstm"
-    """The LSTM baseline (attention analysis only)."""
-    pilot_model: str = "canyon_pilot_intermediate"
-    """The pilot-imitation network ``f_R`` of ``attention_gated_saliency``."""
+    guardian_lstm: str | None = "canyon_lstm"
+    """The LSTM baseline (attention analysis only; null: none, the analysis is skipped)."""
+    pilot_model: str | None = "canyon_pilot_intermediate"
+    """The pilot-imitation network ``f_R`` of ``attention_gated_saliency`` (null: none; then
+    that condition cannot be flown)."""
     profiles: list[str] = field(default_factory=lambda: [
         "novice_overloaded", "novice", "intermediate_busy", "intermediate", "proficient", "veteran"])
     conditions: list[str] = field(default_factory=lambda: list(CONDITIONS))
@@ -163,9 +166,19 @@ class ExperimentConfig:
     """Stop after writing ``tuning.json`` (how the recipe's gating values were chosen)."""
 
     def __post_init__(self) -> None:
+        from guardian_policy.experiment.envs import experiment_env
+
         unknown = [c for c in self.conditions if c not in CONDITIONS]
         if unknown:
             raise ValueError(f"conditions must be among {list(CONDITIONS)}. Got unknown {unknown}.")
+        env = experiment_env(self.env_id)
+        if "attention_gated_saliency" in self.conditions and not self.pilot_model:
+            raise ValueError("conditions: attention_gated_saliency needs pilot_model (the pilot-imitation "
+                             f"network f_R, a shipped name or a saved-policy folder); {env.name} has none set. "
+                             "Set --pilot_model=... or leave the condition out.")
+        if "risk_filter" in self.conditions and env.ttc is None:
+            raise ValueError(f"conditions: risk_filter needs a time to collision, which {env.name} does not "
+                             "provide; leave the condition out.")
         if "random_gating" in self.conditions and "attention_gated_gaze" not in self.conditions \
                 and not self.gating.random_rate:
             raise ValueError("conditions: random_gating matches attention_gated_gaze's rate; include "
@@ -180,7 +193,16 @@ class ExperimentConfig:
         t_lo, t_hi = self.tuning.first_seed, self.tuning.first_seed + self.tuning.rounds
         if lo < t_hi and t_lo < hi:
             raise ValueError(f"evaluation seeds {lo}..{hi - 1} overlap the tuning seeds {t_lo}..{t_hi - 1}.")
+        env.check_seeds(range(lo, hi), "evaluation")
+        env.check_seeds(range(t_lo, t_hi), "tuning")
 
     @property
     def seeds(self) -> list[int]:
         return list(range(self.first_seed, self.first_seed + self.rounds))
+
+    @property
+    def control_rate(self) -> float:
+        """Control steps per second (Hz): ``env_kwargs["control_rate"]`` or the env's default."""
+        from guardian_policy.experiment.envs import experiment_env
+
+        return float(self.env_kwargs.get("control_rate", experiment_env(self.env_id).default_control_rate))

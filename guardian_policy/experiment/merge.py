@@ -148,7 +148,17 @@ def merge_runs(dirs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[st
         kwargs["n_boot"] = int(boot["n_boot"])
     if "seed" in boot:
         kwargs["boot_seed"] = int(boot["seed"])
-    return write_results(out, records, sweep, config, seeds, kept or None, **kwargs)
+    return write_results(out, records, sweep, config, seeds, kept or None, **kwargs,
+                         **env_summary_kwargs(config))
+
+
+def env_summary_kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
+    """``figures`` and ``paper`` of the run's env (by ``config["env_id"]``); none for an env
+    the experiment does not describe."""
+    from guardian_policy.experiment.envs import ENVS
+
+    env = ENVS.get(str(config.get("env_id")))
+    return {"figures": env.figures, "paper": env.paper} if env is not None else {}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -170,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         from guardian_policy.experiment.run import paper_protocol
 
         extra = {"paper_protocol": paper_protocol(records, int(config.get("paper_first_seed", 0)),
-                                                  int(config.get("paper_rounds", 10)))}
+                                                  int(config.get("paper_rounds", 10)),
+                                                  env_summary_kwargs(config).get("figures", ()))}
         results = merge_runs(args.dirs, args.out, extra=extra)
     except (ValueError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)

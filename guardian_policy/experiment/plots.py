@@ -1,6 +1,8 @@
 """Figures of the paper experiment (matplotlib, headless).
 
 - :func:`plot_conditions`: risk level and reward per condition, the paper's values beside.
+- :func:`plot_field_figures`: max(d), max(v), success and collisions per condition, the
+  paper's real-drone table beside (envs with field figures: ForestTarget).
 - :func:`plot_tradeoff`: crash rate against intervention rate over the ``d_f`` sweep.
 - :func:`plot_timeline`: one flight: attention distance, I(t), pilot vs applied control.
 - :func:`plot_saliency_pairs`: observations with CfC and LSTM saliency, as the paper's figure.
@@ -22,10 +24,10 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from guardian_policy.experiment.summary import PAPER, condition_order
+from guardian_policy.experiment.summary import FIELD_FIGURES, PAPER, condition_order
 
 _EVENT_STYLE = {"waypoint": ("tab:green", ":"), "crash": ("tab:red", "-"),
-                "fallback": ("tab:purple", "--")}
+                "fallback": ("tab:purple", "--"), "success": ("tab:green", "-")}
 _DPI = 120
 
 
@@ -88,7 +90,7 @@ def plot_conditions(results: Mapping[str, Any], path: str | os.PathLike[str]) ->
     ax_w.set_ylabel("reward (mean ± std)")
     for label, key, marker in (("paper: human", "pilot_alone", "o"),
                                ("paper: with guardian", "attention_gated_gaze", "D")):
-        if key in names and key in paper:
+        if key in names and "risk_level" in (paper.get(key) or {}):
             i = names.index(key)
             ax_r.plot(i, paper[key]["risk_level"], marker, color="k", label=label)
             ax_w.errorbar(i, paper[key]["reward_mean"], yerr=paper[key]["reward_std"],
@@ -99,6 +101,59 @@ def plot_conditions(results: Mapping[str, Any], path: str | os.PathLike[str]) ->
             ax.legend(fontsize="small")
     ax_r.set_title("risk level, 95% bootstrap CI")
     ax_w.set_title("reward (paper's scale differs)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def has_field_figures(results: Mapping[str, Any]) -> bool:
+    """Whether ``results`` holds the field figures (max(d), max(v), success) of an env that
+    reports them."""
+    conds = results.get("conditions") or {}
+    return any(f"{n}_mean" in c or n in c for c in conds.values() for n in FIELD_FIGURES)
+
+
+def plot_field_figures(results: Mapping[str, Any], path: str | os.PathLike[str]) -> Path:
+    """The paper's real-drone figures per condition: max(d) and max(v) (mean, 95% CI),
+    success and collision rates (95% CI); the paper's means (± std) as black markers on
+    ``pilot_alone`` and ``attention_gated_gaze``.
+
+    Args:
+        results: a ``results.json`` object with field figures (:func:`has_field_figures`).
+        path: PNG to write.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+    """
+    conds = results.get("conditions") if isinstance(results, Mapping) else None
+    if not conds or not has_field_figures(results):
+        raise ValueError("results must be a results.json dict whose conditions hold field figures "
+                         "(max_deviation_mean, max_speed_mean, success_rate).")
+    paper = results.get("paper") or {}
+    names = condition_order(conds)
+    x = np.arange(len(names))
+    panels = (("max_deviation_mean", "max_deviation_ci", "max(d) (m)", "tab:blue"),
+              ("max_speed_mean", "max_speed_ci", "max(v) (m/s)", "tab:purple"),
+              ("success_rate", "success_rate_ci", "success rate", "tab:green"),
+              ("risk_level", "risk_ci", "collision rate", "tab:red"))
+    fig = _figure((max(10.0, 2.4 * len(names)), 4.0))
+    axes = fig.subplots(1, 4)
+    for ax, (key, ci_key, label, color) in zip(axes, panels, strict=True):
+        v = np.array([_f(conds[n].get(key)) for n in names])
+        ax.bar(x, v, color=color, alpha=0.7, yerr=_ci_err(v, [conds[n].get(ci_key) for n in names]),
+               capsize=4)
+        ax.set_title(label)
+        if key in ("success_rate", "risk_level"):
+            ax.set_ylim(0.0, 1.0)
+        std_key = key.replace("_mean", "_std")
+        for plabel, cond, marker in (("paper: human", "pilot_alone", "o"),
+                                     ("paper: with guardian", "attention_gated_gaze", "D")):
+            ref = paper.get(cond) if isinstance(paper.get(cond), Mapping) else {}
+            if cond in names and key in ref:
+                ax.errorbar(names.index(cond), ref[key], yerr=ref.get(std_key), fmt=marker, color="k",
+                            capsize=3, label=plabel)
+        ax.set_xticks(x, names, rotation=30, ha="right")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -169,16 +224,19 @@ def _spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float]]:
     return spans
 
 
-def plot_timeline(trace: Mapping[str, Any], path: str | os.PathLike[str], d_f: float) -> Path:
-    """One flight over time: attention distance vs ``d_f``, I(t), roll and pitch commands.
+def plot_timeline(trace: Mapping[str, Any], path: str | os.PathLike[str], d_f: float,
+                  action_names: Sequence[str] = ("roll", "pitch")) -> Path:
+    """One flight over time: attention distance vs ``d_f``, I(t), each action component.
 
     Args:
         trace: ``t (T,)`` seconds; ``distance (T,)`` attention-center distance (nan where
-            undefined); ``intervention (T,)`` in [0, 1]; ``pilot_action (T, 2)`` and
-            ``applied_action (T, 2)`` (roll, pitch); ``events``: list of
-            ``{"t": float, "kind": "waypoint" | "crash" | "fallback"}`` (may be absent).
+            undefined); ``intervention (T,)`` in [0, 1]; ``pilot_action (T, m)`` and
+            ``applied_action (T, m)`` (``m = len(action_names)``); ``events``: list of
+            ``{"t": float, "kind": "waypoint" | "crash" | "fallback" | "success"}`` (may be
+            absent).
         path: PNG to write.
         d_f: intervention threshold drawn on the distance panel.
+        action_names: the action components, one panel each (CanyonRun: roll, pitch).
 
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
@@ -191,8 +249,11 @@ def plot_timeline(trace: Mapping[str, Any], path: str | os.PathLike[str], d_f: f
         raise ValueError("trace['t'] must hold at least one time step. Got shape (0,).")
     dist = _trace_array(trace, "distance", (), T)
     inter = _trace_array(trace, "intervention", (), T)
-    u_r = _trace_array(trace, "pilot_action", (2,), T)
-    u = _trace_array(trace, "applied_action", (2,), T)
+    names = [str(n) for n in action_names]
+    if not names:
+        raise ValueError("action_names must name at least one action component. Got none.")
+    u_r = _trace_array(trace, "pilot_action", (len(names),), T)
+    u = _trace_array(trace, "applied_action", (len(names),), T)
     if not np.isfinite(float(d_f)):
         raise ValueError(f"d_f must be a finite float. Got {d_f!r}.")
     events = list(trace.get("events") or [])
@@ -201,9 +262,9 @@ def plot_timeline(trace: Mapping[str, Any], path: str | os.PathLike[str], d_f: f
             raise ValueError(f"trace['events'][{i}] must be {{'t': float, 'kind': one of "
                              f"{sorted(_EVENT_STYLE)}}}. Got {e!r}.")
 
-    fig = _figure((9.0, 8.0))
-    axes = fig.subplots(4, 1, sharex=True)
-    ax_d, ax_i, ax_roll, ax_pitch = axes
+    fig = _figure((9.0, 2.0 * (2 + len(names))))
+    axes = fig.subplots(2 + len(names), 1, sharex=True)
+    ax_d, ax_i = axes[:2]
     ax_d.plot(t, dist, color="tab:blue", label="attention distance d")
     ax_d.axhline(float(d_f), color="k", ls="--", lw=1, label=f"d_f = {float(d_f):.3g}")
     for a, b in _spans(t, inter > 0.5):
@@ -213,7 +274,7 @@ def plot_timeline(trace: Mapping[str, Any], path: str | os.PathLike[str], d_f: f
     ax_i.step(t, inter, where="post", color="tab:orange")
     ax_i.set_ylim(-0.05, 1.05)
     ax_i.set_ylabel("I(t)")
-    for ax, j, name in ((ax_roll, 0, "roll"), (ax_pitch, 1, "pitch")):
+    for j, (ax, name) in enumerate(zip(axes[2:], names, strict=True)):
         ax.plot(t, u_r[:, j], color="tab:gray", label="pilot u_R")
         ax.plot(t, u[:, j], color="tab:green", label="applied u")
         ax.set_ylabel(name)
@@ -227,7 +288,7 @@ def plot_timeline(trace: Mapping[str, Any], path: str | os.PathLike[str], d_f: f
         seen.add(e["kind"])
     if seen:
         ax_i.legend(fontsize="small", loc="upper right")
-    ax_pitch.set_xlabel("time (s)")
+    axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
     return _save(fig, path)
 

@@ -2,7 +2,9 @@
 
 :func:`markdown_report` renders a ``results.json`` object (schema in
 :mod:`guardian_policy.experiment.results`): the condition table with the paper's two rows
-beside it, risk per pilot profile, the ``d_f`` sweep when there is one, and a legend.
+beside it, risk per pilot profile, the ``d_f`` sweep when there is one, and a legend. Runs
+with field figures (ForestTarget) get the real-drone table too: max(d), max(v), success and
+collisions per condition with their p-values and the paper's field numbers beside.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from guardian_policy.experiment.summary import PAPER, condition_order
+from guardian_policy.experiment.summary import FIELD_FIGURES, PAPER, condition_order
 
 _DASH = "–"
 
@@ -78,13 +80,66 @@ def _condition_table(results: Mapping[str, Any]) -> list[str]:
                                ("paper: with guardian", "attention_gated_gaze",
                                 paper.get("p_risk"))):
         ref = paper.get(key) or {}
+        if "reward_mean" not in ref:
+            continue  # the paper's numbers are another table's (the field test)
         rows.append([label, _DASH,
                      f"{_num(ref.get('reward_mean'), '.2f')} ± {_num(ref.get('reward_std'), '.2f')}",
                      _pct(ref.get("risk_level")), _DASH, _DASH, _DASH, _DASH, _DASH, _p(p_risk), _DASH])
     return _table(header, rows)
 
 
-def _profile_table(results: Mapping[str, Any]) -> list[str]:
+def has_field_figures(results: Mapping[str, Any]) -> bool:
+    """Whether the run's conditions hold :data:`~.summary.FIELD_FIGURES` (ForestTarget)."""
+    conds = results.get("conditions") or {}
+    return any(f"{n}_mean" in c or n in c for c in conds.values() for n in FIELD_FIGURES)
+
+
+def _mean_std_ci(c: Mapping[str, Any], name: str) -> str:
+    return (f"{_num(c.get(name + '_mean'), '.2f')} ± {_num(c.get(name + '_std'), '.2f')}"
+            f"{_ci(c.get(name + '_ci'), '.2f')}")
+
+
+def _field_table(results: Mapping[str, Any]) -> list[str]:
+    conds = results.get("conditions") or {}
+    tests = results.get("tests") or {}
+    paper = results.get("paper") or {}
+    header = ["condition", "episodes", "max(d) m: mean ± std [95% CI]", "max(v) m/s: mean ± std [95% CI]",
+              "success [95% CI]", "collisions [95% CI]", "intervention rate", "p max(d)", "p max(v)",
+              "p success", "p collisions"]
+    rows = []
+    for name in condition_order(conds):
+        c, t = conds[name], tests.get(name, {})
+        rows.append([
+            f"`{name}`", str(c.get("episodes", _DASH)), _mean_std_ci(c, "max_deviation"),
+            _mean_std_ci(c, "max_speed"), _pct(c.get("success_rate")) + _ci(c.get("success_rate_ci")),
+            _pct(c.get("risk_level")) + _ci(c.get("risk_ci")), _pct(c.get("intervention_rate")),
+            _p(t.get("p_max_deviation")), _p(t.get("p_max_speed")), _p(t.get("p_success_rate")),
+            _p(t.get("p_risk")),
+        ])
+    for label, key, with_p in (("paper: human", "pilot_alone", False),
+                               ("paper: with guardian", "attention_gated_gaze", True)):
+        ref = paper.get(key) or {}
+        if "max_deviation_mean" not in ref:
+            continue
+        rows.append([label, "48", f"{_num(ref.get('max_deviation_mean'), '.2f')} ± "
+                     f"{_num(ref.get('max_deviation_std'), '.2f')}",
+                     f"{_num(ref.get('max_speed_mean'), '.2f')} ± {_num(ref.get('max_speed_std'), '.2f')}",
+                     _DASH, _DASH, _DASH, _p(paper.get("p_max_deviation")) if with_p else _DASH,
+                     _p(paper.get("p_max_speed")) if with_p else _DASH, _DASH, _DASH])
+    return _table(header, rows)
+
+
+def _field_cell(e: Mapping[str, Any]) -> str:
+    return (f"{_num(e.get('max_deviation_mean'), '.2f')} / {_num(e.get('max_speed_mean'), '.2f')}"
+            f" / {_pct(e.get('success_rate'))}")
+
+
+def _risk_cell(e: Mapping[str, Any]) -> str:
+    return f"{_pct(e['risk_level'])} (n={e['episodes']})"
+
+
+def _profile_table(results: Mapping[str, Any], cell=_risk_cell, title: str = "profile") -> list[str]:
+    """One row per pilot profile, one column per condition, ``cell`` of each entry."""
     prof = results.get("profiles") or {}
     names = condition_order(prof)
     profiles = sorted({p for n in names for p in prof[n]})
@@ -93,9 +148,9 @@ def _profile_table(results: Mapping[str, Any]) -> list[str]:
         cells = [f"`{p}`"]
         for n in names:
             e = prof[n].get(p)
-            cells.append(f"{_pct(e['risk_level'])} (n={e['episodes']})" if e else _DASH)
+            cells.append(cell(e) if e else _DASH)
         rows.append(cells)
-    return _table(["profile", *(f"`{n}`" for n in names)], rows)
+    return _table([title, *(f"`{n}`" for n in names)], rows)
 
 
 def _sweep_table(sweep: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -129,6 +184,32 @@ _LEGEND = """\
 - **p_reward**: two-sided Mann-Whitney U test of the rewards against `pilot_alone`.
 - **paper rows**: Yin et al., simulation table (6 people x 10 rounds); the human std 0.38
   and the with-guardian std 0.47 are the table's two std columns.
+"""
+
+
+_FIELD_LEGEND = """\
+- **The real-drone protocol in simulation** (ForestTarget): each pilot profile flies the same
+  seeds (forests) in every condition; seed k starts from start point k mod 4 in season
+  (k + k // 4) mod 3 (spring, autumn, winter), so 8 flights per condition fly every start
+  twice. The paper: 6 people x 16 flights, 8 alone and 8 with the guardian.
+- **max(d)**: the largest horizontal distance (m) of the flown trace from the straight line
+  start -> chair (ForestTarget's ``info["max_deviation"]``), over the whole flight, crashed
+  or not; **max(v)**: the largest speed (m/s). Mean ± std (ddof = 1) [percentile bootstrap
+  95% interval of the mean].
+- **success**: reached the chair (within 2 m); **collisions**: the flight ended in a crash
+  (tree, ground, ceiling, bounds); brackets: bootstrap 95% intervals.
+- **intervention rate**: fraction of control steps on which the guardian holds the majority
+  of the authority (for the hard switch: I = 1), steps-weighted over flights.
+- **p max(d)**, **p max(v)**: two-sided Mann-Whitney U against `pilot_alone`; **p success**,
+  **p collisions**: two-sided Fisher exact against `pilot_alone`.
+- **paper rows**: Yin et al., "Experimental results in field test" (6 people x 8 flights per
+  condition, 48 each; units not stated, presumably m and m/s). Its p-values are for "the
+  guardian is better than a human" (one-sided; the test is not named). The paper's guardian
+  ran on a real M300 with RGB in the woods; compare the direction of the change.
+- **reward** (Conditions table): ForestTarget's +1 per metre closed toward the chair, +10 on
+  success, -10 on a crash. **waypoints**: none in this env. **authority kept**, **guardian
+  share**, **lead time**: as defined for the canyon experiment (the guardian share is
+  ``I Q_G / (Q_h + I Q_G)`` of the model-free cooperative QP).
 """
 
 
@@ -186,18 +267,25 @@ def markdown_report(results: Mapping[str, Any]) -> str:
     boot = results.get("bootstrap") or {}
     if boot:
         lines += [f"Bootstrap: {boot.get('n_boot')} resamples, seed {boot.get('seed')}.", ""]
+    field = has_field_figures(results)
+    if field:
+        lines += ["## The paper's real-drone table: max(d), max(v), success, collisions", "",
+                  *_field_table(results), ""]
     lines += ["## Conditions", "", *_condition_table(results), ""]
     if results.get("profiles"):
         lines += ["## Risk level per pilot profile", "", *_profile_table(results), ""]
+        if field:
+            lines += ["## max(d), max(v) and success per pilot profile", "", *_profile_table(results, _field_cell, "profile: max(d) m / max(v) m/s / success"), ""]
     paper = results.get("paper_protocol") or {}
     if paper.get("conditions"):
         lines += [f"## The paper's protocol: the first {paper.get('rounds')} rounds of each profile", "",
-                  *_condition_table({**paper, "paper": results.get("paper")}), ""]
+                  *(_field_table({**paper, "paper": results.get("paper")}) if field else
+                    _condition_table({**paper, "paper": results.get("paper")})), ""]
     if results.get("sweep"):
         lines += ["## Threshold sweep (d_f)", "", *_sweep_table(results["sweep"]), ""]
     if isinstance(results.get("tuning"), Mapping) and results["tuning"].get("grids"):
         lines += ["## Thresholds chosen on the tuning seeds", "", *_tuning_table(results["tuning"]), ""]
     if results.get("attention_analysis"):
         lines += ["## Attention analysis: CfC against LSTM", "", *_analysis_table(results["attention_analysis"]), ""]
-    lines += ["## Legend", "", _LEGEND]
+    lines += ["## Legend", "", _FIELD_LEGEND if field else _LEGEND]
     return "\n".join(lines).rstrip("\n") + "\n"

@@ -28,6 +28,13 @@ key                        type              meaning
 ``d_f``                    float             threshold; sweep records (``sweep.jsonl``) only
 =========================  ================  =====================================================
 
+Env-specific keys (:mod:`guardian_policy.experiment.envs`) sit between ``duration_s`` and
+``intervention_rate``: CanyonRun ``distance`` (m along the centerline), ``caught``,
+``total``; ForestTarget the evaluation's :data:`~guardian_policy.pilots.flight.INFO_FIELDS`:
+``success`` (bool, reached the chair), ``max_deviation`` (m, the paper's max(d)),
+``max_speed`` (m/s, max(v)), ``distance_to_target`` (m), ``time`` (s), ``start`` (start
+point 0-3) and ``season``.
+
 Extra keys are kept in the jsonl files and ignored by the summaries. A flight is
 identified by ``(condition, profile, seed)`` (plus ``d_f`` in the sweep).
 
@@ -67,6 +74,21 @@ identified by ``(condition, profile, seed)`` (plus ``d_f`` in the sweep).
       ...                                        # extra keys given to write_results
     }
 
+Envs with field figures (ForestTarget; ``figures`` of :func:`write_results`) add to each
+condition, per :data:`~.summary.FIELD_FIGURES` figure::
+
+    "max_deviation_mean", "max_deviation_std", "max_deviation_ci": [lo, hi],   # m, max(d)
+    "max_speed_mean", "max_speed_std", "max_speed_ci": [lo, hi],               # m/s, max(v)
+    "success_rate", "success_rate_ci": [lo, hi], "success_rate_count": int     # reached the chair
+
+(std ddof 1; intervals percentile bootstrap 95% of the mean), to each test
+``"p_max_deviation"``, ``"p_max_speed"`` (Mann-Whitney U) and ``"p_success_rate"``
+(Fisher exact), to each profile ``"max_deviation_mean"``, ``"max_speed_mean"`` and
+``"success_rate"``; their ``"paper"`` is :data:`~.summary.PAPER_FIELD` (the real-drone
+table: ``{condition: {"max_deviation_mean", "max_deviation_std", "max_speed_mean",
+"max_speed_std"}}``, ``"p_max_deviation"``, ``"p_max_speed"``, ``"source"``). Collisions
+are the common ``crashes`` / ``risk_level`` / ``p_risk``.
+
 Lead time: for each ``(profile, seed)`` where ``pilot_alone`` crashed at ``t_c``, the same
 flight of the condition is looked up (a ``"-"`` profile record stands for every profile);
 lead = ``t_c`` minus the latest intervention onset ``<= t_c``. ``tests`` is empty when
@@ -77,7 +99,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +144,8 @@ def build_results(records: Iterable[Mapping[str, Any]],
                   sweep_records: Iterable[Mapping[str, Any]] | None,
                   config: Mapping[str, Any], seeds: Mapping[str, Any],
                   extra: Mapping[str, Any] | None = None, *, n_boot: int = 10000,
-                  boot_seed: int = 0) -> dict[str, Any]:
+                  boot_seed: int = 0, figures: Sequence[str] = (),
+                  paper: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The ``results.json`` object (already JSON-able) without writing anything.
 
     Arguments as :func:`write_results`.
@@ -134,7 +157,7 @@ def build_results(records: Iterable[Mapping[str, Any]],
     clash = sorted(set(extra) & set(RESERVED_KEYS))
     if clash:
         raise ValueError(f"extra must not set the reserved results.json key(s) {clash}.")
-    summary = summarize(list(records), n_boot=n_boot, seed=boot_seed)
+    summary = summarize(list(records), n_boot=n_boot, seed=boot_seed, figures=figures, paper=paper)
     sweep = list(sweep_records or [])
     results = {
         "schema_version": SCHEMA_VERSION,
@@ -152,7 +175,8 @@ def write_results(out_dir: str | os.PathLike[str], records: Iterable[Mapping[str
                   sweep_records: Iterable[Mapping[str, Any]] | None,
                   config: Mapping[str, Any], seeds: Mapping[str, Any],
                   extra: Mapping[str, Any] | None = None, *, n_boot: int = 10000,
-                  boot_seed: int = 0) -> dict[str, Any]:
+                  boot_seed: int = 0, figures: Sequence[str] = (),
+                  paper: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Write ``episodes.jsonl``, ``sweep.jsonl``, ``results.json`` and ``results.md``.
 
     Args:
@@ -165,6 +189,9 @@ def write_results(out_dir: str | os.PathLike[str], records: Iterable[Mapping[str
         extra: further top-level keys of ``results.json`` (not the reserved ones).
         n_boot: bootstrap resamples of every interval.
         boot_seed: bootstrap seed.
+        figures: :data:`~.summary.FIELD_FIGURES` to report (the env's, see
+            :mod:`guardian_policy.experiment.envs`); none for CanyonRun.
+        paper: the paper's numbers (default :data:`~.summary.PAPER`).
 
     Returns:
         The ``results.json`` object as written.
@@ -172,7 +199,7 @@ def write_results(out_dir: str | os.PathLike[str], records: Iterable[Mapping[str
     records = list(records)
     sweep = list(sweep_records or [])
     results = build_results(records, sweep, config, seeds, extra, n_boot=n_boot,
-                            boot_seed=boot_seed)
+                            boot_seed=boot_seed, figures=figures, paper=paper)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _write_atomic(out / EPISODES_FILE, _jsonl(records))

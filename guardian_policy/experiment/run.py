@@ -1,6 +1,8 @@
 """``guardian-policy experiment RECIPE [--out=DIR] [--workers=N] [--a.b=value ...]``: the main job.
 
-Runs the paper's simulation experiment on the shipped policies and the baselines beside it:
+Runs the paper's simulation experiment (``recipes/experiment_canyon.yaml``) or its real-drone
+protocol in simulation (``recipes/experiment_forest.yaml``) on the shipped policies and the
+baselines beside it; what differs between the envs is in :mod:`guardian_policy.experiment.envs`:
 
 1. **tune** (only for values the recipe leaves ``null``): each gate's threshold on the
    tuning seeds (``tuning.first_seed``, disjoint from every evaluation and training seed),
@@ -10,7 +12,7 @@ Runs the paper's simulation experiment on the shipped policies and the baselines
    so an interrupted run continues where it stopped when started again with the same
    config;
 3. the ``d_f`` **sweep** (risk against intervention rate);
-4. the CfC-vs-LSTM **attention analysis**;
+4. the CfC-vs-LSTM **attention analysis** (CanyonRun);
 5. **write** ``results.json``, ``results.md``, the plots and the flight video.
 
 A large sweep splits into independent jobs by seed range (``--first_seed``, ``--rounds``),
@@ -35,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from guardian_policy.experiment.config import ExperimentConfig, GatingConfig
+from guardian_policy.experiment.envs import experiment_env
 from guardian_policy.experiment.runner import NO_PROFILE, Cell, fly_cell
 from guardian_policy.utils.recipes import RecipeError, parse_recipe
 
@@ -84,7 +87,9 @@ def _job(args: tuple) -> tuple[str, list[dict], dict | None]:
     if video:
         from guardian_policy.apps.video import FlightVideoWriter
 
-        writer = FlightVideoWriter(video, fps=int(round(float(cfg.env_kwargs.get("control_rate", 20.0)))))
+        spec = experiment_env(cfg.env_id)
+        writer = FlightVideoWriter(video, fps=int(round(cfg.control_rate)), scale=spec.video_scale,
+                                   image=spec.video_image)
 
         def on_step(frame: dict) -> None:
             writer.add_frame(frame["observation"], frame["saliency"], frame["guardian_center"],
@@ -219,7 +224,7 @@ def tune(cfg: ExperimentConfig, out: Path) -> tuple[GatingConfig, dict]:
             rates[profile] = min(0.95, taking / max(steps, 1))
             on_steps += taking
             onsets += sum(len(r["intervention_onsets_s"]) for r in recs)
-        dt = 1.0 / float(cfg.env_kwargs.get("control_rate", 20.0))
+        dt = 1.0 / cfg.control_rate
         chosen["random_rate"] = {**rates, **g.random_rate}
         if g.random_mean_duration_s is None:
             chosen["random_mean_duration_s"] = max(dt, on_steps * dt / max(onsets, 1))
@@ -285,9 +290,10 @@ def run_experiment(cfg: ExperimentConfig, command: str | None = None) -> dict[st
     sweep_records = [r for c in sweep for r in flown[c][0]]
     trace = flown[traced][1] if traced is not None else None
     analysis = attention_analysis_or_none(cfg, out)
+    env = experiment_env(cfg.env_id)
     extra: dict[str, Any] = {
         "tuning": tuning or _recipe_tuning(cfg, gating),
-        "paper_protocol": paper_protocol(records, cfg.paper_first_seed, cfg.paper_rounds),
+        "paper_protocol": paper_protocol(records, cfg.paper_first_seed, cfg.paper_rounds, env.figures),
         "attention_analysis": analysis,
         "wall_s": None,
         "command": command,
@@ -296,9 +302,10 @@ def run_experiment(cfg: ExperimentConfig, command: str | None = None) -> dict[st
     config = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in RUN_ONLY}
     seeds = {"first": cfg.first_seed, "rounds": cfg.rounds, "values": cfg.seeds}
     extra["wall_s"] = time.perf_counter() - t0
-    results = write_results(out, records, sweep_records, config, seeds, extra)
+    results = write_results(out, records, sweep_records, config, seeds, extra, figures=env.figures,
+                            paper=env.paper)
     if cfg.plots:
-        write_plots(results, out, trace, gating, analysis)
+        write_plots(results, out, trace, gating, analysis, env.action_names)
     return results
 
 
@@ -311,21 +318,26 @@ def _recipe_tuning(cfg: ExperimentConfig, gating: GatingConfig) -> dict[str, Any
     return {"chosen": "from the recipe", "gating": dataclasses.asdict(gating)}
 
 
-def paper_protocol(records: list[dict], first_seed: int, rounds: int) -> dict[str, Any]:
-    """The paper's protocol inside the larger run: ``rounds`` seeds from ``first_seed``."""
+def paper_protocol(records: list[dict], first_seed: int, rounds: int,
+                   figures: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The paper's protocol inside the larger run: ``rounds`` seeds from ``first_seed``
+    (``figures``: the env's field figures, :attr:`ExperimentEnv.figures`)."""
     from guardian_policy.experiment.summary import summarize
 
     picked = [r for r in records if first_seed <= r["seed"] < first_seed + rounds]
     if not picked:
         return {}
-    s = summarize(picked)
+    s = summarize(picked, figures=figures)
     return {"rounds": rounds, "first_seed": first_seed, "conditions": s["conditions"], "tests": s["tests"]}
 
 
 def attention_analysis_or_none(cfg: ExperimentConfig, out: Path) -> dict[str, Any] | None:
-    """The CfC-vs-LSTM analysis when both policies load, else None (with the reason printed)."""
+    """The CfC-vs-LSTM analysis when it applies to the env and both policies load, else None
+    (with the reason printed)."""
     from guardian_policy.experiment.attention_analysis import compare_saliency
 
+    if not experiment_env(cfg.env_id).attention_analysis or not cfg.guardian_lstm:
+        return None
     try:
         return compare_saliency(cfg, out)
     except FileNotFoundError as err:
@@ -334,15 +346,17 @@ def attention_analysis_or_none(cfg: ExperimentConfig, out: Path) -> dict[str, An
 
 
 def write_plots(results: dict, out: Path, trace: dict | None, gating: GatingConfig,
-                analysis: dict | None) -> list[Path]:
+                analysis: dict | None, action_names: tuple[str, ...] = ("roll", "pitch")) -> list[Path]:
     """The experiment's PNGs; returns their paths."""
     from guardian_policy.experiment import plots
 
     paths = [plots.plot_conditions(results, out / "conditions.png")]
+    if plots.has_field_figures(results):
+        paths.append(plots.plot_field_figures(results, out / "field_figures.png"))
     if results.get("sweep"):
         paths.append(plots.plot_tradeoff(results["sweep"], out / "tradeoff_d_f.png"))
     if trace is not None:
-        paths.append(plots.plot_timeline(trace, out / "timeline.png", gating.d_f))
+        paths.append(plots.plot_timeline(trace, out / "timeline.png", gating.d_f, action_names))
     if analysis and analysis.get("examples_file"):
         paths.append(out / analysis["examples_file"])
     return paths

@@ -14,11 +14,15 @@ condition                   authority
 ``attention_gated_gaze``    the paper's switch on the simulated pilot's gaze
 ``attention_gated_saliency``  the paper's switch on ``f_R``'s saliency center
 ``linear_blend``            ``u = (1 - alpha) u_R + alpha u_G`` at every step
-``risk_filter``             ``I = 1`` while the raycast time to collision < threshold
+``risk_filter``             ``I = 1`` while the time to collision < threshold (the ray
+                            image's on CanyonRun, the nearest trees' on ForestTarget)
 ``random_gating``           ``I`` from a two-state Markov chain at the gaze condition's rate
 ==========================  ===============================================================
 
 Each flight yields one episode record (see :mod:`guardian_policy.experiment.results`).
+What differs between envs (the image entry, reset options per seed, the record's env
+fields, the time to collision) comes from the env's
+:class:`~guardian_policy.experiment.envs.ExperimentEnv`.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from guardian_policy.coop.attention_sources import (
 )
 from guardian_policy.coop.gates import (
     ConstantGate,
+    ObstacleTimeToCollisionGate,
     RandomGate,
     TimeToCollisionGate,
     blend_to_intervention,
@@ -55,6 +60,7 @@ from guardian_policy.coop.shared_autonomy import (
 )
 from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig
 from guardian_policy.experiment.config import ExperimentConfig
+from guardian_policy.experiment.envs import ExperimentEnv, experiment_env
 from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
 from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY
 
@@ -116,14 +122,17 @@ def make_env(cfg: ExperimentConfig, render: bool = False):
     return gym.make(cfg.env_id, disable_env_checker=True, **kwargs)
 
 
-def build_gate(cell: Cell, env: Any, dt: float, guardian_weight: float) -> Any:
-    """The baseline gate of ``cell.condition`` (None: the attention switch decides)."""
+def build_gate(cell: Cell, env: Any, dt: float, guardian_weight: float, ttc: str | None = "raycast") -> Any:
+    """The baseline gate of ``cell.condition`` (None: the attention switch decides); ``ttc``
+    is the env's kind of time to collision (:attr:`ExperimentEnv.ttc`)."""
     c = cell.condition
     if c == "pilot_alone":
         return ConstantGate(0.0)
     if c == "linear_blend":
         return ConstantGate(blend_to_intervention(cell.param("blend_alpha"), guardian_weight))
     if c == "risk_filter":
+        if ttc == "obstacles":
+            return ObstacleTimeToCollisionGate.for_env(env, cell.param("ttc_threshold_s"))
         return TimeToCollisionGate.for_env(env, cell.param("ttc_threshold_s"))
     if c == "random_gating":
         # one stream per (profile, seed): a flight draws the same wherever its seed is flown
@@ -146,7 +155,7 @@ def build_policy(cfg: ExperimentConfig, cell: Cell, models: Models, env: Any) ->
     switch = InterventionSwitch(SwitchConfig(d_f=cell.d_f, d_off=g.d_off_ratio * cell.d_f,
                                              min_dwell_s=g.min_dwell_s, max_stale_s=g.max_stale_s, dt=dt))
     qp = default_qp(env.action_space, horizon=g.horizon, guardian_weight=g.guardian_weight)
-    gate = build_gate(cell, env, dt, g.guardian_weight)
+    gate = build_gate(cell, env, dt, g.guardian_weight, experiment_env(cfg.env_id).ttc)
     return SharedAutonomyPolicy(models.guardian, attention, switch, qp, gate=gate)
 
 
@@ -203,6 +212,7 @@ def fly_cell(cfg: ExperimentConfig, cell: Cell, models: Models | None = None,
 def _fly(cfg, cell, models, envs, on_step):
     from guardian_policy.pilots import make_pilot
 
+    spec = experiment_env(cfg.env_id)
     n = len(cell.seeds)
     with_pilot = cell.condition != "guardian_alone"
     pilots = [make_pilot(cell.profile, env) for env in envs] if with_pilot else [None] * n
@@ -210,7 +220,8 @@ def _fly(cfg, cell, models, envs, on_step):
     dt = float(envs[0].unwrapped.dt)
     obs, eps = [], []
     for env, pilot, seed in zip(envs, pilots, cell.seeds, strict=True):
-        o, info = env.reset(seed=int(seed))
+        options = spec.reset_options(int(seed))
+        o, info = env.reset(seed=int(seed)) if options is None else env.reset(seed=int(seed), options=options)
         if pilot is not None:
             pilot.reset(int(seed))
         obs.append(o)
@@ -222,6 +233,8 @@ def _fly(cfg, cell, models, envs, on_step):
     gaze = np.zeros((n, 3), np.float32)
     td = TensorDict({IS_INIT_KEY: torch.ones(n, 1, dtype=torch.bool)}, [n])
     obs_key = models.guardian.config.observation_key
+    image_key = spec.image_key
+    observe = getattr(policy.gate, "observe", None)  # gates that read the env's info
     t = 0.0
     with torch.no_grad():
         while not all(e.done for e in eps):
@@ -231,11 +244,13 @@ def _fly(cfg, cell, models, envs, on_step):
                 u_R[i] = np.asarray(pilot.act(obs[i], ep.info), dtype=np.float32)
                 g = pilot.gaze(t)
                 gaze[i] = (g.x, g.y, float(g.valid))
-            td.set(obs_key, torch.from_numpy(np.stack([o["raycast"] for o in obs])).float())
+            td.set(obs_key, torch.from_numpy(np.stack([o[image_key] for o in obs])).float())
             td.set("state", torch.from_numpy(np.stack([o["state"] for o in obs])).float())
             if with_pilot:
                 td.set(PILOT_ACTION_KEY, torch.from_numpy(u_R.copy()))
                 td.set(PILOT_GAZE_KEY, torch.from_numpy(gaze.copy()))
+            if observe is not None:
+                observe([ep.info for ep in eps])
             policy(td)
             applied = td.get("action").numpy()
             inter = td.get(INTERVENTION_KEY).numpy().astype(np.float64)
@@ -265,7 +280,7 @@ def _fly(cfg, cell, models, envs, on_step):
                     _trace_step(ep, t, dist[i], inter[i], u_R[i] if with_pilot else applied[i], applied[i],
                                 caught_before, bool(fallback[i]) and with_pilot)
                     if on_step is not None:
-                        on_step(_video_step(td, i, o, inter[i], env, t, cell))
+                        on_step(_video_step(td, i, o[image_key], inter[i], env, t, cell))
             # carry the recurrent states, as TorchRL's step_mdp does
             nxt = TensorDict({IS_INIT_KEY: torch.zeros(n, 1, dtype=torch.bool),
                               STATE_KEY: td.get(("next", STATE_KEY))}, [n])
@@ -273,7 +288,7 @@ def _fly(cfg, cell, models, envs, on_step):
                 nxt.set(PILOT_STATE_KEY, td.get(("next", PILOT_STATE_KEY)))
             td = nxt
             t += dt
-    records = [_record(cell, ep, dt) for ep in eps]
+    records = [_record(cell, ep, dt, spec) for ep in eps]
     trace = next((_finish_trace(ep) for ep in eps if ep.trace is not None), None)
     return records, trace
 
@@ -290,6 +305,8 @@ def _trace_step(ep: _Episode, t: float, dist: float, inter: float, u_R: np.ndarr
         tr["events"].append({"t": t, "kind": "waypoint"})
     if ep.info.get("crash", False):
         tr["events"].append({"t": t, "kind": "crash"})
+    if ep.info.get("success", False):
+        tr["events"].append({"t": t, "kind": "success"})
     if fallback:
         tr["events"].append({"t": t, "kind": "fallback"})
 
@@ -302,12 +319,12 @@ def _finish_trace(ep: _Episode) -> dict:
     return tr
 
 
-def _video_step(td: TensorDict, i: int, obs: dict, inter: float, env: Any, t: float, cell: Cell) -> dict:
+def _video_step(td: TensorDict, i: int, image: np.ndarray, inter: float, env: Any, t: float, cell: Cell) -> dict:
     from guardian_policy.coop.attention_sources import PILOT_CENTER_KEY
 
     chase = env.render() if env.unwrapped.render_mode == "rgb_array" else None
     return {
-        "observation": obs["raycast"],
+        "observation": image,
         "saliency": td.get(SALIENCY_KEY)[i].numpy(),
         "guardian_center": td.get(CENTER_KEY)[i].numpy(),
         "pilot_gaze": td.get(PILOT_CENTER_KEY)[i].numpy(),
@@ -318,7 +335,7 @@ def _video_step(td: TensorDict, i: int, obs: dict, inter: float, env: Any, t: fl
     }
 
 
-def _record(cell: Cell, ep: _Episode, dt: float) -> dict:
+def _record(cell: Cell, ep: _Episode, dt: float, spec: ExperimentEnv) -> dict:
     info = ep.info
     crash = bool(info.get("crash", False))
     steps = max(ep.steps, 1)
@@ -334,9 +351,7 @@ def _record(cell: Cell, ep: _Episode, dt: float) -> dict:
         "crash_cause": str(info.get("crash_cause", "") or ""),
         "steps": ep.steps,
         "duration_s": ep.steps * dt,
-        "distance": float(info.get("distance", 0.0)),
-        "caught": int(info.get("waypoints_caught", 0)),
-        "total": int(info.get("waypoints_total", 0)),
+        **spec.record_fields(info),
         "intervention_rate": ep.taking / steps,
         "guardian_share": ep.share_sum / steps,
         "authority_kept": ep.dev_sum / ep.dev_steps if ep.dev_steps else math.nan,

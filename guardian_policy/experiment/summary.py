@@ -47,6 +47,36 @@ PAPER: dict[str, Any] = {
     "p_risk": 0.0004,
 }
 
+# The paper's real-drone table (Yin et al., "Experimental results in field test"): six people
+# x 16 flights from four start points, 8 alone and 8 with the guardian, to a red chair.
+# max(d): largest distance of the flown trace from the straight start-goal line; max(v):
+# largest speed. The paper gives no units (a DJI M300 in woods: presumably m and m/s). Its
+# p-values "represent cases when the guardian is better than a human" (one-sided, test not
+# named); the std columns are the table's.
+PAPER_FIELD: dict[str, Any] = {
+    "pilot_alone": {"max_deviation_mean": 1.03, "max_deviation_std": 0.55,
+                    "max_speed_mean": 1.56, "max_speed_std": 0.52},
+    "attention_gated_gaze": {"max_deviation_mean": 0.86, "max_deviation_std": 0.62,
+                             "max_speed_mean": 1.10, "max_speed_std": 0.50},
+    "p_max_deviation": 0.05,
+    "p_max_speed": 1.57e-6,
+    "source": "Yin et al., Table 'Experimental results in field test' (6 people x 16 flights from "
+              "4 start points, 8 without and 8 with the guardian; a DJI M300 flown to a red chair); "
+              "units not stated (presumably m and m/s); its guardian ran on f_R's saliency and on gaze",
+}
+
+FIELD_FIGURES: dict[str, str] = {
+    "max_deviation": "mean",
+    "max_speed": "mean",
+    "success_rate": "rate",
+}
+"""Per-condition figures beyond the common ones, by kind, for envs that report them
+(:mod:`guardian_policy.experiment.envs`). Names and record keys are those of
+:data:`guardian_policy.training.evaluation.FIGURES`. A ``"mean"`` figure ``NAME`` gives
+``NAME_mean``, ``NAME_std`` (ddof 1), ``NAME_ci`` (bootstrap) and the test ``p_NAME``
+(Mann-Whitney U); a ``"rate"`` figure gives ``NAME``, ``NAME_ci``, ``NAME_count`` and
+``p_NAME`` (Fisher exact)."""
+
 PROFILE_INDEPENDENT = "-"
 """Profile of conditions that do not depend on the pilot (the guardian flying alone)."""
 
@@ -172,6 +202,58 @@ def _lead_times(pilot_crashes: Mapping[tuple[str, int], float],
     }
 
 
+# ---------------------------------------------------------------- field figures
+
+
+def figure_record_key(name: str) -> str:
+    """The record key a :data:`FIELD_FIGURES` figure reads (from the evaluation's FIGURES)."""
+    from guardian_policy.training.evaluation import FIGURES
+
+    if name not in FIELD_FIGURES:
+        raise ValueError(f"figures must be among {list(FIELD_FIGURES)}. Got {name!r}.")
+    keys = next(k for n, k, _ in FIGURES if n == name)
+    return keys[0]
+
+
+def _field_values(records: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
+    """The figure's values over the records that report it: ``(n,)`` floats (rates 0/1)."""
+    key = figure_record_key(name)
+    if FIELD_FIGURES[name] == "rate":
+        return np.array([float(bool(r[key])) for r in records if r.get(key) is not None])
+    vals = [_opt_float(r.get(key)) for r in records]
+    return np.array([v for v in vals if v is not None], dtype=float)
+
+
+def _field_figures(records: Sequence[Mapping[str, Any]], figures: Sequence[str], n_boot: int,
+                   seed: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in figures:
+        v = _field_values(records, name)
+        ci = list(bootstrap_ci(v, np.mean, n_boot=n_boot, seed=seed)) if v.size else [_NAN, _NAN]
+        if FIELD_FIGURES[name] == "rate":
+            out[name] = float(v.mean()) if v.size else _NAN
+            out[f"{name}_ci"] = ci
+            out[f"{name}_count"] = int(v.sum())
+        else:
+            out[f"{name}_mean"] = float(v.mean()) if v.size else _NAN
+            out[f"{name}_std"] = float(v.std(ddof=1)) if v.size > 1 else (0.0 if v.size else _NAN)
+            out[f"{name}_ci"] = ci
+    return out
+
+
+def _field_tests(records: Sequence[Mapping[str, Any]], base: Sequence[Mapping[str, Any]],
+                 figures: Sequence[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for name in figures:
+        x, y = _field_values(records, name), _field_values(base, name)
+        if FIELD_FIGURES[name] == "rate":
+            out[f"p_{name}"] = (fisher_exact_p(int(x.sum()), x.size, int(y.sum()), y.size)
+                                if x.size and y.size else _NAN)
+        else:
+            out[f"p_{name}"] = mann_whitney_p(x, y)
+    return out
+
+
 # ---------------------------------------------------------------- summaries
 
 
@@ -195,22 +277,30 @@ def _condition_figures(records: Sequence[Mapping[str, Any]], n_boot: int,
 
 
 def summarize(records: Iterable[Mapping[str, Any]], *, n_boot: int = 10000,
-              seed: int = 0) -> dict[str, Any]:
+              seed: int = 0, figures: Sequence[str] = (),
+              paper: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Per-condition figures, tests against ``pilot_alone`` and per-profile risk.
 
     Args:
         records: episode records (keys in :mod:`guardian_policy.experiment.results`).
         n_boot: bootstrap resamples for every interval.
         seed: bootstrap seed.
+        figures: :data:`FIELD_FIGURES` to add per condition, per profile and to the tests
+            (ForestTarget: ``max_deviation``, ``max_speed``, ``success_rate``); a figure
+            counts the records that report its key.
+        paper: the paper's numbers returned as ``"paper"`` (default :data:`PAPER`).
 
     Returns:
         ``{"conditions": {name: figures}, "tests": {name: {"p_risk", "p_reward"}},
         "profiles": {name: {profile: {"episodes", "risk_level", "reward_mean"}}},
-        "paper": PAPER}``; conditions in :func:`condition_order`, only those present in
+        "paper": paper}``; conditions in :func:`condition_order`, only those present in
         ``records``; undefined figures are nan. Tests are present only when
         ``pilot_alone`` is.
     """
     _check_boot(n_boot, seed)
+    figures = tuple(figures)
+    for name in figures:
+        figure_record_key(name)  # checks the name
     recs = _canonical(_check_records(records))
     groups: dict[str, list[Mapping[str, Any]]] = {}
     for r in recs:
@@ -228,6 +318,7 @@ def summarize(records: Iterable[Mapping[str, Any]], *, n_boot: int = 10000,
         g = groups[name]
         figs = _condition_figures(g, n_boot, seed)
         figs.update(_lead_times(pilot_crashes, g))
+        figs.update(_field_figures(g, figures, n_boot, seed))
         conditions[name] = figs
         if pilot and name != BASELINE:
             base = conditions[BASELINE]
@@ -236,6 +327,7 @@ def summarize(records: Iterable[Mapping[str, Any]], *, n_boot: int = 10000,
                                          base["crashes"], base["episodes"]),
                 "p_reward": mann_whitney_p([float(r["reward"]) for r in g],
                                            [float(r["reward"]) for r in pilot]),
+                **_field_tests(g, pilot, figures),
             }
         by_profile: dict[str, list[Mapping[str, Any]]] = {}
         for r in g:
@@ -243,10 +335,20 @@ def summarize(records: Iterable[Mapping[str, Any]], *, n_boot: int = 10000,
         profiles[name] = {
             p: {"episodes": len(rs),
                 "risk_level": float(np.mean([bool(r["crash"]) for r in rs])),
-                "reward_mean": float(np.mean([float(r["reward"]) for r in rs]))}
+                "reward_mean": float(np.mean([float(r["reward"]) for r in rs])),
+                **_profile_field_figures(rs, figures)}
             for p, rs in sorted(by_profile.items())
         }
-    return {"conditions": conditions, "tests": tests, "profiles": profiles, "paper": PAPER}
+    return {"conditions": conditions, "tests": tests, "profiles": profiles,
+            "paper": PAPER if paper is None else paper}
+
+
+def _profile_field_figures(records: Sequence[Mapping[str, Any]], figures: Sequence[str]) -> dict[str, float]:
+    out = {}
+    for name in figures:
+        v = _field_values(records, name)
+        out[name if FIELD_FIGURES[name] == "rate" else f"{name}_mean"] = float(v.mean()) if v.size else _NAN
+    return out
 
 
 def sweep_summary(records: Iterable[Mapping[str, Any]], *, n_boot: int = 10000,

@@ -15,10 +15,13 @@ seeds              used for
 2000 .. 2049       CanyonRun pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
 3000 .. 3099       CanyonRun threshold tuning of the paper experiment (``recipes/experiment_canyon.yaml``)
 3000 .. 3095       ForestTarget expert demonstrations (``recipes/record_forest_expert.yaml``)
+3200 .. 3247       ForestTarget pilot-profile demonstrations (``recipes/record_forest_pilot.yaml``)
 5000 .. 5099       CanyonRun closed-loop validation during training (``eval.first_seed``)
 5100 .. 5199       ForestTarget closed-loop validation during training
                    (``recipes/guardian_forest_cfc.yaml``; ``eval.reset_options`` cycles the
                    4 start points x 3 seasons over the episodes)
+6000 .. 6099       ForestTarget threshold tuning of the real-drone protocol in simulation
+                   (``recipes/experiment_forest.yaml``)
 >= 10000           the experts' own tuning seeds (both envs)
 20000 ..           CanyonRun flights identifying the QP's fixed-wing model
                    (``python -m guardian_policy.coop.identify_fixed_wing``)

@@ -1,0 +1,102 @@
+# The paper's real-drone protocol (Yin et al., "Human-in-the-loop results on a real drone":
+# six people x 16 flights from four start points to a red camping chair, 8 alone and 8 with
+# the guardian; max(d) and max(v)) in simulation, on ForestTarget, with the baselines it did
+# not run.
+#
+#   guardian-policy experiment recipes/experiment_forest.yaml --out outputs/forest --workers 2
+#
+# Until forest_cfc ships (python -m guardian_policy.training.export runs/guardian_forest_cfc
+# forest_cfc), point the guardian at the training run: --guardian=runs/guardian_forest_cfc.
+#
+# Flights: the six simulated pilot profiles x 8 rounds per condition on the held-out test
+# seeds 0..7 (the same forests, start points, seasons and pilot noise in every condition:
+# paired flights; 8 pilot_alone + 8 attention_gated_gaze = the paper's 16 per person). Seed
+# k starts at start point k % 4 in season (k + k // 4) % 3 (guardian_policy.experiment.envs
+# .forest_reset_options): every start twice per profile and condition, spring/autumn/winter
+# 3/2/3 times. --rounds=24 flies 3x as many (every (start, season) pair twice); the paper's
+# table is then the first 8 rounds (paper_protocol). Full-length flights (max_time 60 s).
+#
+# Conditions: pilot_alone and attention_gated_gaze (the paper's), guardian_alone (f_G flies,
+# no pilot), linear_blend (a fixed 50/50 mix), risk_filter (the guardian flies while the time
+# to collision with the nearest trees, from the env's obstacle list, is under the threshold:
+# ObstacleTimeToCollisionGate; ForestTarget has no depth image for the canyon's ray-image
+# TimeToCollisionGate), random_gating (interventions at random at the gaze switch's rate).
+# attention_gated_saliency (f_R's VisualBackProp as the pilot's attention, the paper's first
+# field test) needs a forest pilot-imitation network, which does not exist yet: add it to
+# `conditions` with --pilot_model=PATH once one is trained.
+#
+# Cooperative QP: the model-free one, as in the canyon (default_qp on the action box). The
+# quadrotor model (coop.linear_models.quadrotor_velocity_model) would only matter with
+# output constraints y in S, and the forest's free space (around ~600 trunks) is no convex
+# set; model-free, the QP is the closed form u = (Q_h u_R + I Q_G u_G) / (Q_h + I Q_G) on
+# the action box, so the guardian share I Q_G / (Q_h + I Q_G) is exact, and no identified
+# model's error enters the comparison.
+#
+# Gating values: d_f, the hysteresis and dwell, the QP weights and the 50/50 blend are the
+# canyon's (recipes/experiment_canyon.yaml): the switch compares attention centers in
+# normalized image coordinates with the same simulated gaze model (the same profiles,
+# fixating the same named targets: the chair as the waypoint, threats, the path), and
+# forest_cfc is still training, so tuning d_f on it now would tune an unfinished network.
+# ttc_threshold_s = 1.5 s (not tuned): at the drone's 2-3 m/s, 3-4.5 m of path, about one
+# tree spacing (5 m grid) ahead (the canyon's 3.5 s are 385 m at 110 m/s; 3.5 s here would be
+# 7-10 m, two tree rows, and keep the guardian on most of the time). random_gating's per-profile rate and mean duration are
+# measured (null below) on the tuning seeds 6000..6003 (the seeds table of
+# guardian_policy.training.config; the four start points once each): attention_gated_gaze at
+# d_f = 0.3, 24 flights, written to DIR/tuning.json. To tune every value on those seeds once
+# forest_cfc ships:
+#   guardian-policy experiment recipes/experiment_forest.yaml --tune_only=true \
+#       --gating.d_f=null --gating.ttc_threshold_s=null --gating.blend_alpha=null \
+#       "--tuning.d_f=[0.1, 0.15, 0.2, 0.3, 0.4, 0.5]" --out=outputs/forest_tune --workers=2
+#
+# Cost, measured on this 2-core machine (one core busy with a training run): ~59 ms per flight
+# step in lockstep at 144x256 (render + simulated pilot + guardian forward + VBP + QP; 4
+# flights x 50 steps of risk_filter in 11.8 s; one flight alone 85 ms/step, start-up
+# included). 272 flights (248 + 24 tuning); the expert reaches the chair in ~180 steps (its
+# 96 demonstrations: 17,300 frames), and a lockstep cell lasts as long as its longest flight,
+# so ~200-350 step-equivalents per flight: ~3,200-5,600 CPU-s, ~30-50 min on 2 workers (up
+# to ~80 min if most flights run into the 60 s timeout).
+env_id: guardian_policy/ForestTarget-v0
+env_kwargs: {resolution: [144, 256], control_rate: 10.0, max_time: 60.0}
+guardian: forest_cfc
+guardian_lstm: null
+pilot_model: null
+profiles: [novice_overloaded, novice, intermediate_busy, intermediate, proficient, veteran]
+conditions: [pilot_alone, guardian_alone, attention_gated_gaze, linear_blend, risk_filter,
+             random_gating]
+first_seed: 0
+rounds: 8
+paper_rounds: 8
+paper_first_seed: 0
+gating:
+  d_f: 0.3
+  d_f_saliency: 0.2          # the canyon's; used only with attention_gated_saliency
+  ttc_threshold_s: 1.5
+  blend_alpha: 0.5
+  random_rate: {}
+  random_mean_duration_s: null
+  d_off_ratio: 0.8
+  min_dwell_s: 0.5
+  max_stale_s: 0.3
+  guardian_weight: 50.0
+  horizon: 10
+tuning:
+  first_seed: 6000
+  rounds: 4
+  d_f: [0.3]
+  ttc_threshold_s: [1.0, 1.5, 2.5]
+  blend_alpha: [0.25, 0.5, 0.75]
+  intervention_cost: 0.5
+sweep:
+  # no d_f sweep by default (each d_f is 48 more flights); --sweep.rounds=8 adds one
+  d_f: [0.15, 0.3, 0.5]
+  rounds: 0
+video:
+  enabled: true
+  profile: intermediate_busy
+  condition: attention_gated_gaze
+  seed: null
+  path: flight.mp4
+  chase_view: true
+tuning_table: null
+out: outputs/forest
+workers: 2
