@@ -5,9 +5,6 @@
 #
 #   guardian-policy experiment recipes/experiment_forest.yaml --out outputs/forest --workers 2
 #
-# Until forest_cfc ships (python -m guardian_policy.training.export runs/guardian_forest_cfc
-# forest_cfc), point the guardian at the training run: --guardian=runs/guardian_forest_cfc.
-#
 # Flights: the six simulated pilot profiles x 8 rounds per condition on the held-out test
 # seeds 0..7 (the same forests, start points, seasons and pilot noise in every condition:
 # paired flights; 8 pilot_alone + 8 attention_gated_gaze = the paper's 16 per person). Seed
@@ -21,9 +18,9 @@
 # to collision with the nearest trees, from the env's obstacle list, is under the threshold:
 # ObstacleTimeToCollisionGate; ForestTarget has no depth image for the canyon's ray-image
 # TimeToCollisionGate), random_gating (interventions at random at the gaze switch's rate).
-# attention_gated_saliency (f_R's VisualBackProp as the pilot's attention, the paper's first
-# field test) needs a forest pilot-imitation network, which does not exist yet: add it to
-# `conditions` with --pilot_model=PATH once one is trained.
+# attention_gated_saliency: the same switch on the VisualBackProp center of the forest's
+# pilot-imitation network f_R (forest_pilot_intermediate, recipes/pilot_imitation_forest.yaml),
+# the paper's first field test.
 #
 # Cooperative QP: the model-free one, as in the canyon (default_qp on the action box). The
 # quadrotor model (coop.linear_models.quadrotor_velocity_model) would only matter with
@@ -35,15 +32,14 @@
 # Gating values: d_f, the hysteresis and dwell, the QP weights and the 50/50 blend are the
 # canyon's (recipes/experiment_canyon.yaml): the switch compares attention centers in
 # normalized image coordinates with the same simulated gaze model (the same profiles,
-# fixating the same named targets: the chair as the waypoint, threats, the path), and
-# forest_cfc is still training, so tuning d_f on it now would tune an unfinished network.
+# fixating the same named targets: the chair as the waypoint, threats, the path); tuning
+# them on the forest (command below) is left for a guardian that flies more reliably.
 # ttc_threshold_s = 1.5 s (not tuned): at the drone's 2-3 m/s, 3-4.5 m of path, about one
 # tree spacing (5 m grid) ahead (the canyon's 3.5 s are 385 m at 110 m/s; 3.5 s here would be
-# 7-10 m, two tree rows, and keep the guardian on most of the time). random_gating's per-profile rate and mean duration are
-# measured (null below) on the tuning seeds 6000..6003 (the seeds table of
+# 7-10 m, two tree rows, and keep the guardian on most of the time). random_gating's
+# per-profile rate and mean duration are measured (null below) on the tuning seeds 6000..6003 (the seeds table of
 # guardian_policy.training.config; the four start points once each): attention_gated_gaze at
-# d_f = 0.3, 24 flights, written to DIR/tuning.json. To tune every value on those seeds once
-# forest_cfc ships:
+# d_f = 0.3, 24 flights, written to DIR/tuning.json. To tune every value on those seeds:
 #   guardian-policy experiment recipes/experiment_forest.yaml --tune_only=true \
 #       --gating.d_f=null --gating.ttc_threshold_s=null --gating.blend_alpha=null \
 #       "--tuning.d_f=[0.1, 0.15, 0.2, 0.3, 0.4, 0.5]" --out=outputs/forest_tune --workers=2
@@ -59,10 +55,10 @@ env_id: guardian_policy/ForestTarget-v0
 env_kwargs: {resolution: [144, 256], control_rate: 10.0, max_time: 60.0}
 guardian: forest_cfc
 guardian_lstm: null
-pilot_model: null
+pilot_model: forest_pilot_intermediate
 profiles: [novice_overloaded, novice, intermediate_busy, intermediate, proficient, veteran]
-conditions: [pilot_alone, guardian_alone, attention_gated_gaze, linear_blend, risk_filter,
-             random_gating]
+conditions: [pilot_alone, guardian_alone, attention_gated_gaze, attention_gated_saliency,
+             linear_blend, risk_filter, random_gating]
 first_seed: 0
 rounds: 8
 paper_rounds: 8

@@ -54,17 +54,22 @@ def test_shipped_policy_reproduces_its_model_card_flight(name: str) -> None:
     """A shipped policy loads, acts, and flies held-out seed 0 exactly as the evaluation stored
     in its training_summary.json (the figures of hub_card.md) says it did."""
     from guardian_policy.pilots import NetworkPilot
-    from guardian_policy.training.evaluation import fly, make_eval_env
+    from guardian_policy.training.evaluation import episode_options, fly, image_key, make_eval_env
 
     policy = GuardianPolicy.from_pretrained(name, write_saliency=False)
     summary = json.loads((REPO / "guardian_policy" / "pretrained" / name / "training_summary.json").read_text())
     test = summary.get("test_closed_loop")
     assert test is not None, f"{name} ships without its held-out evaluation"
     first = test["per_episode"][0]
-    env = make_eval_env("guardian_policy/CanyonRun-v0", {"mode": "regular"})
+    # evaluations stored before the env was recorded with them flew CanyonRun (regular)
+    flown = test.get("env") or {"env_id": "guardian_policy/CanyonRun-v0", "env_kwargs": {"mode": "regular"}}
+    env = make_eval_env(flown["env_id"], flown["env_kwargs"])
     try:
-        record = fly(NetworkPilot(policy, observation_key="raycast"), env, seed=first["seed"])
+        key = image_key(env, policy.config.image_shape, None)
+        record = fly(NetworkPilot(policy, observation_key=key, dt=1.0 / policy.config.fps), env,
+                     first["seed"], episode_options(flown.get("reset_options"), 0))
     finally:
         env.close()
-    assert (record["steps"], record["crash"], record["caught"]) == (first["steps"], first["crash"], first["caught"])
+    same = ("steps", "crash", "caught", "success")
+    assert {k: record.get(k) for k in same} == {k: first.get(k) for k in same}
     assert record["reward"] == pytest.approx(first["reward"], abs=1e-9)

@@ -281,6 +281,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     out = evaluate_policy(policy, seeds, env_id=args.env_id, env_kwargs=env_kwargs,
                           reset_options=args.reset_options, progress=True)
     out["policy"] = args.policy
+    # what was flown, so that the figures can be re-flown (the shipped policies' test does)
+    out["env"] = {"env_id": args.env_id, "env_kwargs": env_kwargs, "reset_options": args.reset_options}
     print(f"{args.policy}: {format_figures(out)} on seeds {seeds.start}..{seeds.stop - 1} "
           f"({out['wall_s']:.0f} s)")
     if args.json:
