@@ -148,14 +148,16 @@ def test_the_start_point_schedule_covers_the_four_starts_evenly(run):
 
 def test_the_recipe_refuses_saliency_without_f_R_and_reserved_seeds():
     with pytest.raises(RecipeError, match="attention_gated_saliency needs pilot_model"):
-        parse_recipe(ExperimentConfig, [RECIPE, "--conditions=[pilot_alone, attention_gated_saliency]"])
+        parse_recipe(ExperimentConfig, [RECIPE, "--pilot_model=null",
+                                        "--conditions=[pilot_alone, attention_gated_saliency]"])
     with pytest.raises(RecipeError, match="expert demonstration seeds 3000..3095"):
         parse_recipe(ExperimentConfig, [RECIPE, "--tuning.first_seed=3000"])
     with pytest.raises(RecipeError, match="validation seeds 5100..5199"):
         parse_recipe(ExperimentConfig, [RECIPE, "--first_seed=5150"])
     cfg = parse_recipe(ExperimentConfig, [RECIPE])
     assert cfg.rounds == 8 and len(cfg.profiles) == 6 and cfg.control_rate == 10.0
-    assert {"pilot_alone", "attention_gated_gaze"} <= set(cfg.conditions)
+    assert {"pilot_alone", "attention_gated_gaze", "attention_gated_saliency"} <= set(cfg.conditions)
+    assert cfg.guardian == "forest_cfc" and cfg.pilot_model == "forest_pilot_intermediate"
 
 
 def test_obstacle_time_to_collision_by_hand():
