@@ -17,6 +17,8 @@ import argparse
 import time
 from typing import Any
 
+from guardian_policy.bench.timing import time_expert_steps
+
 ENVS = ("canyon",)
 
 
@@ -40,28 +42,17 @@ def bench_canyon(steps: int = 5000, seed: int = 0, control_rate: float = 20.0,
 
     obs, info = env.reset(seed=seed)
     expert.reset()
-    for key in ("fdm", "raycast"):
-        env.timing[key] = 0.0
-    t_step, n, episodes, seed_k = 0.0, 0, 1, seed
-    cpu_step = 0.0
-    while n < steps:
-        action = expert.act(obs, info)
-        t, c = time.perf_counter(), time.thread_time()
-        obs, _, term, trunc, info = env.step(action)
-        t_step += time.perf_counter() - t
-        cpu_step += time.thread_time() - c
-        n += 1
-        if term or trunc:
-            # Resets are measured above; keep them out of the step figures.
-            seed_k += 1
-            fdm, ray = env.timing["fdm"], env.timing["raycast"]
-            obs, info = env.reset(seed=seed_k)
-            env.timing["fdm"], env.timing["raycast"] = fdm, ray
-            expert.reset()
-            episodes += 1
+
+    def next_episode(k: int):
+        reset = env.reset(seed=seed + k)
+        expert.reset()
+        return reset
+
+    t = time_expert_steps(env, expert, obs, info, steps, ("fdm", "raycast"), next_episode)
+    n, episodes, t_step, cpu_step = t["steps"], t["episodes"], t["wall_s"], t["cpu_s"]
     env.close()
-    fdm_us = env.timing["fdm"] / n * 1e6
-    ray_us = env.timing["raycast"] / n * 1e6
+    fdm_us = t["fdm"] / n * 1e6
+    ray_us = t["raycast"] / n * 1e6
     step_us = t_step / n * 1e6
     return {
         "env": "canyon", "mode": mode, "control_rate_hz": control_rate, "steps": n,

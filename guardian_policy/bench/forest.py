@@ -32,7 +32,7 @@ import json  # noqa: E402
 import time  # noqa: E402
 from typing import Any  # noqa: E402
 
-from guardian_policy.bench.timing import format_table, time_calls  # noqa: E402
+from guardian_policy.bench.timing import format_table, time_calls, time_expert_steps  # noqa: E402
 
 RESOLUTIONS = ((144, 256), (72, 128))
 TARGET_FPS = 50.0  # frames per CPU-second at 144x256
@@ -111,32 +111,22 @@ def bench_steps(resolution: tuple[int, int], steps: int = 300, seed: int = 0,
         env.reset(seed=seed + 1000 + resets, options={"start": (k + 1) % 4})
     reset_same_ms = (time.perf_counter() - t0) / resets * 1e3
 
-    episode, start = 0, 0
-    obs, info = env.reset(seed=seed, options={"start": start})
+    obs, info = env.reset(seed=seed, options={"start": 0})
     expert.reset(seed)
-    for key in ("dynamics", "camera"):
-        env.timing[key] = 0.0
-    t_step = cpu_step = 0.0
-    n = 0
-    while n < steps:
-        action = expert.act(obs, info)
-        t, c = time.perf_counter(), time.thread_time()
-        obs, _, term, trunc, info = env.step(action)
-        t_step += time.perf_counter() - t
-        cpu_step += time.thread_time() - c
-        n += 1
-        if term or trunc:  # resets are measured above; keep them out of the step figures
-            dyn, cam = env.timing["dynamics"], env.timing["camera"]
-            episode += 1
-            start = (start + 1) % 4
-            obs, info = env.reset(seed=seed + episode // 4, options={"start": start})
-            env.timing["dynamics"], env.timing["camera"] = dyn, cam
-            expert.reset(seed)
+
+    def next_episode(k: int):
+        # the four start points in turn, a new forest every four flights
+        reset = env.reset(seed=seed + k // 4, options={"start": k % 4})
+        expert.reset(seed)
+        return reset
+
+    t = time_expert_steps(env, expert, obs, info, steps, ("dynamics", "camera"), next_episode)
+    n, t_step, cpu_step = t["steps"], t["wall_s"], t["cpu_s"]
     env.close()
     step_ms = 1e3 * t_step / n
-    dyn_ms, cam_ms = 1e3 * env.timing["dynamics"] / n, 1e3 * env.timing["camera"] / n
+    dyn_ms, cam_ms = 1e3 * t["dynamics"] / n, 1e3 * t["camera"] / n
     return {
-        "resolution": f"{resolution[0]}x{resolution[1]}", "steps": n, "episodes": episode + 1,
+        "resolution": f"{resolution[0]}x{resolution[1]}", "steps": n, "episodes": t["episodes"],
         "steps_per_s": 1e3 / step_ms, "steps_per_cpu_s": n / cpu_step, "step_ms": step_ms,
         "dynamics_ms": dyn_ms, "camera_ms": cam_ms, "rest_ms": step_ms - dyn_ms - cam_ms,
         "rotorpy_steps_per_step": env.n_sub, "control_rate_hz": 1.0 / env.dt,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Callable
+from typing import Any
 
 
 def time_calls(
@@ -44,3 +45,36 @@ def format_table(rows: list[dict], columns: list[str]) -> str:
     sep = "  ".join("-" * w for w in widths)
     body = ["  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)) for row in cells]
     return "\n".join([line, sep, *body])
+
+
+def time_expert_steps(env: Any, expert: Any, obs: Any, info: dict, steps: int, keys: tuple[str, ...],
+                      next_episode: Callable[[int], tuple[Any, dict]]) -> dict[str, float]:
+    """Time ``env.step`` alone while ``expert`` flies ``steps`` control steps.
+
+    The expert acts outside the timed region; when an episode ends, ``next_episode(k)``
+    (k = 1, 2, ...) resets env and expert and returns the new ``(obs, info)``; resets stay out
+    of the figures, and the env's split timers ``env.timing[key]`` for ``keys`` are zeroed at
+    the start and carried across resets.
+
+    Returns:
+        ``steps``, ``episodes``, ``wall_s`` and ``cpu_s`` (this thread's CPU time) of the steps,
+        and each key's accumulated seconds.
+    """
+    for key in keys:
+        env.timing[key] = 0.0
+    t_step = cpu_step = 0.0
+    n, episodes = 0, 1
+    while n < steps:
+        action = expert.act(obs, info)
+        t, c = time.perf_counter(), time.thread_time()
+        obs, _, term, trunc, info = env.step(action)
+        t_step += time.perf_counter() - t
+        cpu_step += time.thread_time() - c
+        n += 1
+        if term or trunc:
+            kept = {key: env.timing[key] for key in keys}
+            obs, info = next_episode(episodes)
+            env.timing.update(kept)
+            episodes += 1
+    return {"steps": n, "episodes": episodes, "wall_s": t_step, "cpu_s": cpu_step,
+            **{key: env.timing[key] for key in keys}}
