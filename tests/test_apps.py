@@ -86,3 +86,13 @@ def test_wilson_interval_matches_scipy(k, n):
 
     ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
     assert wilson_interval(k, n) == pytest.approx((ref.low, ref.high), abs=1e-6)
+
+
+def test_fly_episode_reports_what_the_env_reports():
+    # ForestTarget reports success and no waypoints; a 2 s flight at a tiny resolution
+    forest = {"resolution": (18, 32), "max_time": 2.0}
+    result, _ = fly_episode("guardian_policy/ForestTarget-v0", "expert", 3, forest)
+    assert isinstance(result.success, bool) and result.steps == 20
+    assert result.waypoints_caught is result.waypoints_total is result.distance is None
+    canyon, _ = fly_episode(ENV, "expert", 10_001, SHORT)
+    assert canyon.success is None and canyon.waypoints_total >= 0 and canyon.distance > 0

@@ -16,6 +16,7 @@ from guardian_policy.envs.canyon.raycast import (
     body_ray_directions,
     body_to_world,
     project_to_image,
+    supersampled_ray_directions,
 )
 
 
@@ -110,7 +111,16 @@ def _brute_force_image(caster: RayCaster, terrain: trimesh.Trimesh, obstacle: tr
                        radius: float) -> np.ndarray:
     """The module docstring's image, ray by ray and sphere by sphere, in float64 with a
     Moller-Trumbore triangle test (no Embree) and no culling."""
-    dirs = caster.dirs_body @ rot.T
+    rays = _brute_force_rays(caster.dirs_body @ rot.T, caster.max_range, terrain, obstacle,
+                             pos, waypoints, radius)
+    return rays.reshape(3, caster.rows, caster.cols)
+
+
+def _brute_force_rays(dirs: np.ndarray, max_range: float, terrain: trimesh.Trimesh,
+                      obstacle: trimesh.Trimesh, pos: np.ndarray, waypoints: np.ndarray,
+                      radius: float) -> np.ndarray:
+    """(3, n): depth, waypoint and obstacle channels of each ray of ``dirs`` (n, 3) world."""
+    max_range = float(max_range)
     n = len(dirs)
     t_mesh = np.full(n, np.inf)
     obstacle_first = np.zeros(n, bool)
@@ -136,12 +146,11 @@ def _brute_force_image(caster: RayCaster, terrain: trimesh.Trimesh, obstacle: tr
             disc = b * b - (oc @ oc - radius * radius)
             if disc >= 0 and b - math.sqrt(disc) > 0:
                 t_wp[i] = min(t_wp[i], b - math.sqrt(disc))
-    t_mesh[t_mesh >= caster.max_range] = np.inf
-    t_wp[t_wp >= caster.max_range] = np.inf
+    t_mesh[t_mesh >= max_range] = np.inf
+    t_wp[t_wp >= max_range] = np.inf
     t = np.minimum(t_mesh, t_wp)
-    img = np.stack([np.where(t < caster.max_range, 1.0 - t / caster.max_range, 0.0),
-                    t_wp < t_mesh, obstacle_first & (t_mesh <= t_wp)])
-    return img.reshape(3, caster.rows, caster.cols)
+    return np.stack([np.where(t < max_range, 1.0 - t / max_range, 0.0),
+                     t_wp < t_mesh, obstacle_first & (t_mesh <= t_wp)])
 
 
 @settings(max_examples=15, deadline=None)
@@ -162,3 +171,54 @@ def test_image_equals_a_ray_by_ray_reference(roll, pitch, heading, wps):
     ref = _brute_force_image(caster, terrain, obstacle, pos, rot, waypoints, 25.0)
     np.testing.assert_array_equal(img[1:], ref[1:])
     np.testing.assert_allclose(img[0], ref[0], atol=2e-5)
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(-0.6, 0.6), st.floats(-0.3, 0.3), st.floats(1.2, 1.9), st.integers(2, 3),
+       st.lists(st.tuples(st.floats(30.0, 700.0), st.floats(-300.0, 300.0),
+                          st.floats(-150.0, 150.0)), max_size=3))
+def test_supersampled_image_reduces_a_ray_by_ray_reference(roll, pitch, heading, k, wps):
+    """Each pixel: the nearest return of its k x k rays and the shares hitting a waypoint or
+    the obstacle, against the brute force on the same rays."""
+    terrain = _wall(500.0)
+    obstacle = trimesh.creation.box((20.0, 80.0, 60.0))
+    obstacle.apply_translation((250.0, 30.0, 0.0))
+    caster = RayCaster(5, 7, 120.0, 60.0, max_range=800.0, supersample=k)
+    caster.set_scene(EmbreeScene(terrain, obstacle))
+    pos, rot = np.array([0.0, 5.0, -3.0]), body_to_world(roll, pitch, heading)
+    waypoints = np.array(wps, dtype=np.float64).reshape(-1, 3)
+    img = caster.image(pos, rot, waypoints, 25.0)
+    rays = _brute_force_rays(supersampled_ray_directions(5, 7, 120.0, 60.0, k) @ rot.T, 800.0,
+                             terrain, obstacle, pos, waypoints, 25.0).reshape(3, 35, k * k)
+    np.testing.assert_allclose(img[0].ravel(), rays[0].max(axis=1), atol=2e-5)
+    np.testing.assert_allclose(img[1:].reshape(2, -1), rays[1:].mean(axis=2), atol=1e-6)
+
+
+def test_supersampled_rays_tile_each_pixel_and_see_a_thin_pillar_single_rays_miss():
+    rows, cols, fov = 19, 33, (120.0, 60.0)
+    single = body_ray_directions(rows, cols, *fov)
+    np.testing.assert_array_equal(supersampled_ray_directions(rows, cols, *fov, 1), single)
+    sub = supersampled_ray_directions(rows, cols, *fov, 4).reshape(rows * cols, 16, 3)
+    az = np.degrees(np.arctan2(sub[..., 1], sub[..., 0]))  # (pixels, 16)
+    spacing = fov[0] / (cols - 1)
+    center_az = np.degrees(np.arctan2(single[:, 1], single[:, 0]))
+    # the 4 azimuths of a pixel sit at -3/8, -1/8, 1/8, 3/8 of a spacing around its ray
+    np.testing.assert_allclose(np.sort(np.unique(np.round(az[rows // 2 * cols + cols // 2], 9))),
+                               np.array([-0.375, -0.125, 0.125, 0.375]) * spacing, atol=1e-9)
+    np.testing.assert_allclose(az.mean(axis=1), center_az, atol=1e-9)
+    # A 20 m wide full-height pillar 600 m ahead, centered between two ray columns
+    # (1.9 deg wide against the 3.75 deg spacing): the single rays pass beside it.
+    half_gap = math.radians(spacing / 2)
+    pillar = trimesh.creation.box((20.0, 20.0, 2000.0))
+    pillar.apply_translation((600.0 * math.cos(half_gap), -600.0 * math.sin(half_gap), 0.0))
+    pos, rot = np.zeros(3), body_to_world(0.0, 0.0, math.pi / 2)  # heading east: body x = +x
+    point, sampled = (RayCaster(rows, cols, *fov, supersample=s) for s in (1, 4))
+    for c in (point, sampled):
+        c.set_scene(EmbreeScene(_wall(5000.0), pillar))
+    assert point.image(pos, rot, np.zeros((0, 3)), 20.0)[2].max() == 0.0
+    cover = sampled.image(pos, rot, np.zeros((0, 3)), 20.0)[2]
+    # (world -y is the body's right) it shows in the two pixels beside the gap right of
+    # the nose, in each on the one sub-column of 4 nearest the gap
+    mid = cover[rows // 2]
+    assert set(np.flatnonzero(mid)) == {cols // 2, cols // 2 + 1}
+    np.testing.assert_allclose(mid[cols // 2: cols // 2 + 2], [0.25, 0.25], atol=1e-6)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,13 +13,15 @@ from pathlib import Path
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from guardian_policy.data.loading import SequenceDataset
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.training.augment import augment_images
 from guardian_policy.training.config import AugmentConfig, EvalConfig
 from guardian_policy.training.export import export_pretrained
-from guardian_policy.training.loop import loss_mask, masked_mse, train, warmup_cosine
+from guardian_policy.training.loop import loss_mask, loss_weights, masked_mse, train, warmup_cosine
 from guardian_policy.training.sampling import StepBatchSampler, global_batch
 from guardian_policy.training.train import RecipeError, main, parse_config
 
@@ -145,10 +148,13 @@ def test_recipes_parse() -> None:
     for name in ("guardian_canyon_cfc", "guardian_canyon_lstm", "pilot_imitation_canyon"):
         cfg = parse_config([str(REPO / "recipes" / f"{name}.yaml")])
         assert cfg.eval.first_seed >= 100 and cfg.steps > 0
-    cfc, lstm = (parse_config([str(REPO / "recipes" / f"guardian_canyon_{h}.yaml")])
-                 for h in ("cfc", "lstm"))
-    assert (cfc.policy.head, lstm.policy.head) == ("cfc", "lstm")
-    assert (cfc.steps, cfc.batch_size, cfc.data) == (lstm.steps, lstm.batch_size, lstm.data)
+    # every round of the paper's comparison: same data, budget and optimizer, only the head differs
+    for suffix in ("", "_dagger", "_dagger2", "_dagger3"):
+        cfc, lstm = (parse_config([str(REPO / "recipes" / f"guardian_canyon_{h}{suffix}.yaml")])
+                     for h in ("cfc", "lstm"))
+        assert (cfc.policy.head, lstm.policy.head) == ("cfc", "lstm")
+        assert (cfc.steps, cfc.batch_size, cfc.data, cfc.optim, cfc.augment, cfc.eval) == (
+            lstm.steps, lstm.batch_size, lstm.data, lstm.optim, lstm.augment, lstm.eval)
 
 
 def test_pieces() -> None:
@@ -169,3 +175,66 @@ def test_pieces() -> None:
     a = augment_images(obs, cfg, torch.Generator().manual_seed(1), rgb=True)
     b = augment_images(obs, cfg, torch.Generator().manual_seed(1), rgb=True)
     assert torch.equal(a, b) and 0.0 <= a.min() and a.max() <= 1.0 and not torch.equal(a, obs)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 10.0), st.integers(0, 3))
+def test_label_magnitude_weights_give_the_weighted_mean(seed: int, alpha: float, burn_in: int) -> None:
+    g = torch.Generator().manual_seed(seed)
+    low, high = torch.tensor([-1.0, 0.0]), torch.tensor([1.0, 4.0])
+    action = low + (high - low) * torch.rand(3, 5, 2, generator=g)
+    batch = {"action": action, "mask": torch.rand(3, 5, generator=g) > 0.3}
+    pred = torch.randn(3, 5, 2, generator=g)
+    w = loss_weights(batch, burn_in, alpha, low, high)
+    mask = loss_mask(batch, burn_in)
+    # frame by frame: 1 + alpha * the label's largest distance from mid-range, in half-ranges
+    for b in range(3):
+        for t in range(5):
+            m = max(abs(float(action[b, t, 0])), abs(float(action[b, t, 1]) - 2.0) / 2.0)
+            expect = (1.0 + alpha * m) if bool(mask[b, t]) else 0.0
+            assert float(w[b, t]) == pytest.approx(expect, rel=1e-5, abs=1e-6)
+    per_frame = (pred - action).pow(2).mean(-1)
+    kept = [(float(w[b, t]), float(per_frame[b, t])) for b in range(3) for t in range(5) if mask[b, t]]
+    if kept:
+        expect = sum(wi * x for wi, x in kept) / sum(wi for wi, _ in kept)
+        assert masked_mse(pred, action, w).item() == pytest.approx(max(expect, 0.0), rel=1e-4)
+    if alpha == 0.0:  # the plain mask, the loss bit for bit the unweighted one
+        assert w.dtype == torch.bool and torch.equal(w, mask)
+
+
+def test_ema_is_the_moving_average_of_the_training_weights_and_resumes(tmp_path: Path) -> None:
+    from safetensors.torch import load_file
+
+    common = [*TINY, "--steps=6", "--save_every=1", "--keep_last=10", "--eval.every=0",
+              "--eval.val_batches=1"]
+    plain, ema_run = tmp_path / "plain", tmp_path / "ema"
+    train(parse_config([*common, f"--output_dir={plain}"]))
+    train(parse_config([*common, "--optim.ema_decay=0.7", f"--output_dir={ema_run}"]))
+    # the EMA does not touch training: same loss curve, same training weights
+    assert losses(plain) == losses(ema_run)
+    step_dir = lambda run, k: run / "checkpoints" / f"step_{k:06d}"  # noqa: E731
+    state = torch.load(step_dir(ema_run, 6) / "training_state.pt", weights_only=True)
+    for k, v in load_file(str(step_dir(plain, 6) / "model.safetensors")).items():
+        assert torch.equal(state["train_weights"][k], v), k
+    # the recursion by hand from the plain run's weights at every step, starting at the seed's
+    torch.manual_seed(0)
+    cfg = parse_config([*common, f"--output_dir={plain}"])
+    avg = {k: v.clone() for k, v in GuardianPolicy(cfg.policy, write_saliency=False).state_dict().items()}
+    for k_step in range(1, 7):
+        w = load_file(str(step_dir(plain, k_step) / "model.safetensors"))
+        avg = {k: (0.7 * avg[k] + 0.3 * w[k]) if w[k].is_floating_point() else w[k] for k in avg}
+        saved = load_file(str(step_dir(ema_run, k_step) / "model.safetensors"))
+        for k in avg:
+            torch.testing.assert_close(saved[k], avg[k], rtol=1e-5, atol=1e-6)
+    # a resume from step 3 continues both the weights and their average exactly
+    resumed = tmp_path / "resumed"
+    shutil.copytree(ema_run, resumed)
+    for k_step in (4, 5, 6):
+        shutil.rmtree(step_dir(resumed, k_step))
+    (resumed / "checkpoints" / "last.json").write_text(json.dumps({"step": 3, "path": "step_000003"}))
+    train(parse_config([*common, "--optim.ema_decay=0.7", f"--output_dir={resumed}", "--resume"]))
+    for k, v in load_file(str(step_dir(ema_run, 6) / "model.safetensors")).items():
+        torch.testing.assert_close(load_file(str(step_dir(resumed, 6) / "model.safetensors"))[k], v,
+                                   rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="ema_decay"):  # resuming an EMA run without its EMA
+        train(parse_config([*common, f"--output_dir={resumed}", "--resume"]))

@@ -1,8 +1,8 @@
-"""The main job (``make demo``): the simulated pilots of ``recipes/pilots.yaml`` on CanyonRun.
+"""``guardian-policy demo``: the simulated pilots of ``recipes/pilots.yaml`` flying CanyonRun alone.
 
-Until pretrained guardians ship (the training issue) this is the most complete thing that
-runs end to end: the six simulated pilot profiles and the privileged expert fly the same
-held-out canyons (seeds from 0; the expert was tuned on seeds >= 10,000), and the demo
+The baseline the paper's experiment (``make demo``, :mod:`guardian_policy.experiment`) builds
+on: the six simulated pilot profiles and the privileged expert fly the same held-out canyons
+(seeds from 0; the expert was tuned on seeds >= 10,000), without a guardian; the command
 prints the table (crash rate with a Wilson 95% interval, waypoints, reward, share of time
 distracted) and writes ``results.json``, ``results.md`` and plots into ``--out``.
 """

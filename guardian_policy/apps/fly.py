@@ -15,7 +15,8 @@ import gymnasium as gym
 
 @dataclass
 class EpisodeResult:
-    """What one flight produced."""
+    """What one flight produced: the common figures, then the ones its env reports
+    (None where it does not: CanyonRun has waypoints and distance, ForestTarget success)."""
 
     pilot: str
     seed: int
@@ -23,10 +24,11 @@ class EpisodeResult:
     steps: int
     crash: bool
     crash_cause: str
-    waypoints_caught: int
-    waypoints_total: int
-    distance: float
     distracted_fraction: float
+    waypoints_caught: int | None = None
+    waypoints_total: int | None = None
+    distance: float | None = None
+    success: bool | None = None
 
 
 def fly_episode(env_id: str, pilot_name: str, seed: int, env_kwargs: dict | None = None,
@@ -42,8 +44,9 @@ def fly_episode(env_id: str, pilot_name: str, seed: int, env_kwargs: dict | None
     finally:
         env.close()
     result = EpisodeResult(pilot_name, record["seed"], record["reward"], record["steps"], record["crash"],
-                           record["crash_cause"], record["caught"], record["total"], record["distance"],
-                           record["distracted_fraction"])
+                           record["crash_cause"], record["distracted_fraction"],
+                           waypoints_caught=record.get("caught"), waypoints_total=record.get("total"),
+                           distance=record.get("distance"), success=record.get("success"))
     return result, log
 
 

@@ -24,7 +24,9 @@ ACTION_HEADS = ("tanh", "binned")
 
 
 def masked_mean(per_frame: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of ``per_frame`` (B, T) over the frames where ``mask`` (B, T) bool is True; 0 if none."""
+    """Mean of ``per_frame`` (B, T) over the frames where ``mask`` (B, T) bool is True; 0 if none.
+
+    A float ``mask`` gives the weighted mean ``sum(w x) / sum(w)`` (the sum clamped at 1)."""
     m = mask.to(per_frame.dtype)
     return (per_frame * m).sum() / m.sum().clamp(min=1.0)
 

@@ -249,7 +249,7 @@ class GuardianPolicy(TensorDictModuleBase):
         Args:
             head_output: ``run(..., return_head_output=True)[3]``, (B, T, A) or (B, T, A, K).
             target: (B, T, A) expert actions.
-            mask: (B, T) bool, the frames that count.
+            mask: (B, T) bool, the frames that count, or float frame weights (weighted mean).
 
         Returns:
             scalar loss, averaged over the masked frames.

@@ -121,13 +121,17 @@ def save_checkpoint(
     scheduler: Any,
     config_yaml: str,
     extra: dict[str, Any] | None = None,
+    train_weights: dict[str, torch.Tensor] | None = None,
 ) -> Path:
     """Write ``checkpoints/step_XXXXXX`` atomically and point ``last.json`` at it.
 
     Args:
-        policy: the unwrapped ``GuardianPolicy`` (``save_pretrained`` is called on it).
+        policy: the unwrapped ``GuardianPolicy`` whose weights the checkpoint is
+            (``save_pretrained`` is called on it): the training weights, or their EMA.
         config_yaml: the run's config as YAML, saved beside the weights.
         extra: plain values to keep (best metric, history), restored by :func:`load_checkpoint`.
+        train_weights: with an EMA as ``policy``, the training weights' state dict, kept in
+            the state file for ``--resume``.
 
     Returns:
         the checkpoint folder.
@@ -146,6 +150,8 @@ def save_checkpoint(
         "rng": rng_state(),
         "extra_json": json.dumps(extra or {}),
     }
+    if train_weights is not None:
+        state["train_weights"] = {k: v.detach().cpu() for k, v in train_weights.items()}
     torch.save(state, tmp / STATE_NAME)
     if final.exists():  # a re-save of the same step (e.g. after a resume): replace it
         shutil.rmtree(final)
@@ -184,9 +190,14 @@ def prune_checkpoints(run_dir: str | Path, keep_last: int) -> None:
 
 
 def load_checkpoint(
-    path: str | Path, policy: Any, optimizer: torch.optim.Optimizer, scheduler: Any
+    path: str | Path, policy: Any, optimizer: torch.optim.Optimizer, scheduler: Any,
+    ema: Any | None = None,
 ) -> tuple[int, dict[str, Any]]:
-    """Restore weights, optimizer, scheduler and RNG states; return ``(step, extra)``."""
+    """Restore weights, optimizer, scheduler and RNG states; return ``(step, extra)``.
+
+    With ``ema`` (a policy of the same architecture), the checkpoint's weights go into it and
+    the training weights kept by :func:`save_checkpoint` into ``policy``.
+    """
     from safetensors.torch import load_file
 
     from guardian_policy.policies.modeling_guardian import WEIGHTS_NAME
@@ -195,8 +206,18 @@ def load_checkpoint(
     if not (path / STATE_NAME).is_file():
         raise FileNotFoundError(f"path must be a checkpoint folder with {STATE_NAME}. Got {path}.")
     device = next(policy.parameters()).device
-    policy.load_state_dict(load_file(str(path / WEIGHTS_NAME), device=str(device)))
+    weights = load_file(str(path / WEIGHTS_NAME), device=str(device))
     state = torch.load(path / STATE_NAME, map_location="cpu", weights_only=True)
+    if ema is not None:
+        if "train_weights" not in state:
+            raise ValueError(f"optim.ema_decay is on but checkpoint {path} was written without an "
+                             "EMA: resume with the run's own ema_decay.")
+        ema.load_state_dict(weights)
+        policy.load_state_dict({k: v.to(device) for k, v in state["train_weights"].items()})
+    else:
+        if "train_weights" in state:
+            raise ValueError(f"checkpoint {path} holds an EMA: resume with the run's own optim.ema_decay.")
+        policy.load_state_dict(weights)
     optimizer.load_state_dict(state["optimizer"])
     scheduler.load_state_dict(state["scheduler"])
     set_rng_state(state["rng"])

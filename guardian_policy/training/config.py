@@ -124,6 +124,17 @@ class OptimConfig:
     """The cosine ends at ``lr * min_lr_ratio``."""
     grad_clip: float = 1.0
     """Max global gradient norm (0: no clipping)."""
+    ema_decay: float = 0.0
+    """Exponential moving average of the weights, ``ema <- decay * ema + (1 - decay) * w`` after
+    every optimizer step (Polyak averaging). When on, the EMA is what the run evaluates, picks
+    the best checkpoint by and writes as each checkpoint's ``model.safetensors`` (what
+    ``from_pretrained``, DAgger and export load); the training weights travel in the
+    checkpoint's state for ``--resume``. Training itself is unchanged by it. 0: off."""
+    label_magnitude_weight: float = 0.0
+    """Each frame's loss weight is ``1 + label_magnitude_weight * m``, ``m`` the label's largest
+    component in units of the action half-range (0 at mid-range, 1 at a bound); the loss is the
+    weighted mean. 0: every frame counts alike. The expert's hard manoeuvres (full stick around
+    an obstacle) are a few percent of the frames, and a plain mean fits them shrunk."""
 
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)
@@ -135,6 +146,10 @@ class OptimConfig:
             raise ValueError(f"optim.min_lr_ratio must be in [0, 1]. Got {self.min_lr_ratio}.")
         if self.grad_clip < 0:
             raise ValueError(f"optim.grad_clip must be >= 0. Got {self.grad_clip}.")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"optim.ema_decay must be in [0, 1). Got {self.ema_decay}.")
+        if not self.label_magnitude_weight >= 0:
+            raise ValueError(f"optim.label_magnitude_weight must be >= 0. Got {self.label_magnitude_weight}.")
 
 
 @dataclass

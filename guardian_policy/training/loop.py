@@ -1,9 +1,9 @@
 """The behaviour-cloning loop: read it top to bottom.
 
 seed -> run folder -> data (split by episode) -> policy, AdamW, warmup + cosine ->
-``for step``: batch, augment, the action head's masked sequence loss (MSE for the tanh head,
-two-hot cross-entropy for the binned one), backward, clip, step -> log, evaluate in closed
-loop, checkpoint -> final metrics.
+``for step``: batch, augment, the action head's masked (optionally label-weighted) sequence
+loss (MSE for the tanh head, two-hot cross-entropy for the binned one), backward, clip, step,
+the weights' EMA (optional) -> log, evaluate in closed loop, checkpoint -> final metrics.
 
 The same code runs on one CPU and under ``accelerate launch`` (several processes, CPU or
 GPU): ``accelerate.Accelerator`` wraps the model for gradient averaging, each process takes
@@ -13,6 +13,7 @@ main process alone logs, evaluates and writes files.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -71,11 +72,37 @@ def warmup_cosine(warmup: int, total: int, min_ratio: float):
     return factor
 
 
+@torch.no_grad()
+def update_ema(ema: nn.Module, model: nn.Module, decay: float) -> None:
+    """``ema <- decay * ema + (1 - decay) * model`` for every floating parameter and buffer
+    (other buffers are copied): Polyak averaging of the weights after an optimizer step."""
+    for e, p in zip(ema.parameters(), model.parameters(), strict=True):
+        e.lerp_(p.detach(), 1.0 - decay)
+    for e, b in zip(ema.buffers(), model.buffers(), strict=True):
+        if e.is_floating_point():
+            e.lerp_(b, 1.0 - decay)
+        else:
+            e.copy_(b)
+
+
 def loss_mask(batch: dict[str, torch.Tensor], burn_in: int) -> torch.Tensor:
     """(B, T) bool: real frames after the burn-in."""
     mask = batch["mask"].clone()
     mask[:, :burn_in] = False
     return mask
+
+
+def loss_weights(batch: dict[str, torch.Tensor], burn_in: int, magnitude_weight: float,
+                 low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """(B, T) float frame weights of the training loss: ``loss_mask`` times
+    ``1 + magnitude_weight * max_a |action_a - mid_a| / half_a`` (the bool mask itself when
+    ``magnitude_weight`` is 0; ``low``, ``high``: (A,) action bounds)."""
+    mask = loss_mask(batch, burn_in)
+    if magnitude_weight == 0:
+        return mask
+    mid, half = (high + low) / 2, (high - low) / 2
+    m = ((batch["action"] - mid) / half).abs().amax(-1).clamp(max=1.0)
+    return mask.to(m.dtype) * (1.0 + magnitude_weight * m)
 
 
 @torch.no_grad()
@@ -208,10 +235,13 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     )
     model, optimizer = accelerator.prepare(model, optimizer)
     policy = accelerator.unwrap_model(model).policy
+    # the EMA starts at the initial weights (init_from's in a continued round)
+    ema = copy.deepcopy(policy).eval().requires_grad_(False) if o.ema_decay > 0 else None
+    flown = ema if ema is not None else policy  # what is evaluated and saved as the checkpoint
 
     start, extra = 0, {}
     if last is not None:
-        start, extra = ckpt.load_checkpoint(last["path"], policy, optimizer, scheduler)
+        start, extra = ckpt.load_checkpoint(last["path"], policy, optimizer, scheduler, ema=ema)
         if main:
             print(f"resuming {run_dir} from step {start}", file=sys.stderr)
     elif cfg.resume and main:
@@ -244,15 +274,15 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         nonlocal best
         record: dict[str, Any] = {"step": step}
         if main:
-            policy.eval()
+            flown.eval()
             if val_loader is not None:
-                record["val_mse"] = validation_loss(policy, val_loader, cfg.data.burn_in,
+                record["val_mse"] = validation_loss(flown, val_loader, cfg.data.burn_in,
                                                     cfg.eval.val_batches, device)
                 writer.add_scalar("losses/val_mse", record["val_mse"], step)
             e = cfg.eval
             if e.episodes:
                 seeds = range(e.first_seed, e.first_seed + e.episodes)
-                res = evaluate_policy(policy, seeds, env_id=e.env_id, env_kwargs=e.env_kwargs,
+                res = evaluate_policy(flown, seeds, env_id=e.env_id, env_kwargs=e.env_kwargs,
                                       observation_key=eval_key, reset_options=e.reset_options)
                 # the env's figures (CanyonRun: reward, crash_rate, waypoint_fraction;
                 # ForestTarget: reward, crash_rate, success_rate, max_deviation, max_speed)
@@ -263,7 +293,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
                 record["score"] = [METRICS[e.metric] * res[e.metric], -record.get("val_mse", 0.0)]
             else:
                 record["score"] = [-record.get("val_mse", 0.0)]
-            policy.train()
+            policy.train()  # the EMA stays in eval mode
             log({"kind": "eval", **record})
         return record
 
@@ -273,8 +303,9 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
             if eval_record is not None and (best is None or eval_record["score"] > best["score"]):
                 best = eval_record
             wall = wall_before + time.perf_counter() - t_start
-            path = ckpt.save_checkpoint(run_dir, step, policy, optimizer, scheduler, config_yaml,
-                                        {"best": best, "wall_s": wall})
+            path = ckpt.save_checkpoint(run_dir, step, flown, optimizer, scheduler, config_yaml,
+                                        {"best": best, "wall_s": wall},
+                                        train_weights=policy.state_dict() if ema is not None else None)
             if best is not None and best["step"] == step:
                 ckpt.mark_best(run_dir, path, best)
             ckpt.prune_checkpoints(run_dir, cfg.keep_last)
@@ -288,6 +319,8 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     # cross-entropy curves from being read as one another (val_mse compares heads)
     loss_name = policy.loss_name
     gen = torch.Generator()
+    action_low = torch.tensor(cfg.policy.action_low, dtype=torch.float32)
+    action_high = torch.tensor(cfg.policy.action_high, dtype=torch.float32)
     t_log, n_log, loss_sum = 0.0, 0, 0.0  # seconds in training steps (not eval), steps, loss
     model.train()
     step = start
@@ -297,14 +330,16 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         gen.manual_seed(cfg.seed * 7_919 + step * 104_729 + rank)
         obs = augment_images(batch["observation"], cfg.augment, gen, rgb=rgb).to(device)
         head_output = model(obs, batch["is_init"][..., 0].to(device), batch_state_vector(batch, policy, device))
-        loss = policy.action_loss(head_output, batch["action"].to(device),
-                                  loss_mask(batch, cfg.data.burn_in).to(device))
+        weights = loss_weights(batch, cfg.data.burn_in, o.label_magnitude_weight, action_low, action_high)
+        loss = policy.action_loss(head_output, batch["action"].to(device), weights.to(device))
         optimizer.zero_grad(set_to_none=True)
         accelerator.backward(loss)
         grad_norm = (accelerator.clip_grad_norm_(model.parameters(), o.grad_clip)
                      if o.grad_clip > 0 else torch.tensor(math.nan))
         optimizer.step()
         scheduler.step()
+        if ema is not None:
+            update_ema(ema, policy, o.ema_decay)
         step += 1
         loss_sum += float(accelerator.reduce(loss.detach(), reduction="mean"))
         n_log += 1

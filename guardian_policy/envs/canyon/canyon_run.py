@@ -74,7 +74,8 @@ class CanyonRunEnv(gym.Env):
       from the aircraft along its body axes (row 0 up, column 0 left; field of view
       ``fov_deg``). Channel 0: ``1 - distance / max_range`` of the first hit (0 where
       nothing is hit); channel 1: 1 where that hit is a waypoint; channel 2: 1 where it
-      is an obstacle.
+      is an obstacle. With ``ray_supersample = k > 1``: per pixel the nearest of its
+      ``k x k`` rays' returns, and the shares of them hitting a waypoint / an obstacle.
     - ``"state"``: ``Box(-10, 10, (9,), float32)`` (clipped to that range):
 
     | index | name (``STATE_KEYS``) | unit |
@@ -153,7 +154,7 @@ class CanyonRunEnv(gym.Env):
                    control_rate=20.0, flight_distance=None, waypoint_spacing=None,
                    max_steps=None, rows=19, cols=33, fov_deg=(120.0, 60.0),
                    max_range=800.0, waypoint_radius=20.0, obstacles=True,
-                   render_mode=None)
+                   ray_supersample=1, render_mode=None)
     ```
 
     - ``mode``: ``"regular"``, ``"narrow"`` or ``"gaps"``.
@@ -165,13 +166,17 @@ class CanyonRunEnv(gym.Env):
       250 (C172).
     - ``max_steps``: step limit; default twice the steps of a cruise-speed flight.
     - ``rows``, ``cols``, ``fov_deg`` (horizontal, vertical), ``max_range`` (m): the ray image.
+    - ``ray_supersample``: ``k x k`` rays per pixel, spread over the pixel's cell: channel 0
+      the nearest return, channels 1 and 2 the share of the pixel's rays hitting a waypoint
+      or an obstacle (see :mod:`~guardian_policy.envs.canyon.raycast`); about ``k * k``
+      times the ray-casting time. 1 (default): one ray a pixel, channels 1-2 binary.
     - ``waypoint_radius``: radius of the waypoint spheres, and the catch distance (m).
     - ``obstacles``: place obstacles.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (chase view and map, uint8 (H, W, 3)).
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version; ``ray_supersample`` added later (default 1: unchanged).
 
     ## Notes
 
@@ -210,7 +215,7 @@ class CanyonRunEnv(gym.Env):
                  max_steps: int | None = None, rows: int = 19, cols: int = 33,
                  fov_deg: tuple[float, float] = (120.0, 60.0), max_range: float = 800.0,
                  waypoint_radius: float = 20.0, obstacles: bool = True,
-                 render_mode: str | None = None) -> None:
+                 ray_supersample: int = 1, render_mode: str | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}. Got {mode!r}.")
         if aircraft not in AIRCRAFT:
@@ -242,7 +247,8 @@ class CanyonRunEnv(gym.Env):
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be a positive integer. Got {max_steps}.")
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.aircraft.dt)}
-        self.caster = RayCaster(rows, cols, fov_deg[0], fov_deg[1], max_range)
+        self.caster = RayCaster(rows, cols, fov_deg[0], fov_deg[1], max_range,
+                                supersample=ray_supersample)
         self._fov = (float(fov_deg[0]), float(fov_deg[1]))
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Dict({

@@ -7,6 +7,13 @@ The image is ``(3, rows, cols)`` float32 in [0, 1]:
 - channel 1: 1 where the first hit is a waypoint sphere;
 - channel 2: 1 where the first hit is an obstacle.
 
+With ``supersample = k > 1`` each pixel casts a ``k x k`` grid of rays spread evenly over
+its cell (the pixel's angular footprint, one ray spacing wide) and reports the nearest
+return (channel 0, as a lidar beam of that width does) and the share of its rays whose
+first hit is a waypoint or an obstacle (channels 1 and 2, an anti-aliased segmentation):
+a pillar narrower than the ray spacing, which single rays miss at a distance, shows as a
+partly covered pixel. ``k = 1`` is the single ray per pixel above.
+
 Row 0 looks up (``+fov_v / 2`` above the nose), column 0 looks left (``-fov_h / 2``), in
 the aircraft's body frame, so the image rolls with the aircraft as a cockpit view does.
 """
@@ -24,7 +31,7 @@ from guardian_policy.envs.canyon.frames import body_to_world
 
 GEOM_TERRAIN, GEOM_OBSTACLE = 0, 1
 __all__ = ["EmbreeScene", "RayCaster", "body_ray_directions", "body_to_world",
-           "project_to_image", "ray_spheres"]
+           "project_to_image", "ray_spheres", "supersampled_ray_directions"]
 
 
 def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float
@@ -36,6 +43,25 @@ def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float
     az = np.radians(np.linspace(-fov_h_deg / 2, fov_h_deg / 2, cols))
     el = np.radians(np.linspace(fov_v_deg / 2, -fov_v_deg / 2, rows))
     el_g, az_g = np.meshgrid(el, az, indexing="ij")
+    d = np.stack([np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), -np.sin(el_g)],
+                 axis=-1)
+    return d.reshape(-1, 3)
+
+
+def supersampled_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float,
+                                k: int) -> np.ndarray:
+    """Unit directions ``(rows * cols * k * k, 3)``: pixel by pixel (the order of
+    :func:`body_ray_directions`), each pixel's ``k x k`` rays at azimuth and elevation offsets
+    ``(j + 0.5) / k - 0.5`` ray spacings (j = 0..k-1) from its own ray."""
+    d_az = math.radians(fov_h_deg) / (cols - 1) if cols > 1 else math.radians(fov_h_deg)
+    d_el = math.radians(fov_v_deg) / (rows - 1) if rows > 1 else math.radians(fov_v_deg)
+    off = (np.arange(k) + 0.5) / k - 0.5
+    az = np.radians(np.linspace(-fov_h_deg / 2, fov_h_deg / 2, cols))
+    el = np.radians(np.linspace(fov_v_deg / 2, -fov_v_deg / 2, rows))
+    # (rows, cols, k, k): pixel (r, c), sub-ray (i, j) at elevation offset i, azimuth j
+    el_g = el[:, None, None, None] - off[None, None, :, None] * d_el
+    az_g = az[None, :, None, None] + off[None, None, None, :] * d_az
+    el_g, az_g = np.broadcast_arrays(el_g, az_g)
     d = np.stack([np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), -np.sin(el_g)],
                  axis=-1)
     return d.reshape(-1, 3)
@@ -148,12 +174,19 @@ class RayCaster:
         rows, cols: image size.
         fov_h_deg, fov_v_deg: horizontal and vertical field of view (degrees).
         max_range: ray length (m); farther surfaces read as 0.
+        supersample: rays per pixel along each axis (``k``; ``k * k`` rays a pixel, see the
+            module docstring); 1: one ray a pixel.
     """
 
     def __init__(self, rows: int = 19, cols: int = 33, fov_h_deg: float = 120.0,
-                 fov_v_deg: float = 60.0, max_range: float = 800.0) -> None:
+                 fov_v_deg: float = 60.0, max_range: float = 800.0, supersample: int = 1) -> None:
+        if not (isinstance(supersample, int | np.integer) and supersample >= 1):
+            raise ValueError(f"supersample must be a positive integer. Got {supersample!r}.")
         self.rows, self.cols, self.max_range = rows, cols, float(max_range)
-        self.dirs_body = body_ray_directions(rows, cols, fov_h_deg, fov_v_deg)  # (n, 3)
+        self.supersample = int(supersample)
+        self.dirs_body = (body_ray_directions(rows, cols, fov_h_deg, fov_v_deg) if supersample == 1
+                          else supersampled_ray_directions(rows, cols, fov_h_deg, fov_v_deg,
+                                                           self.supersample))  # (n, 3)
         self._dirs32 = self.dirs_body.astype(np.float32)
         self._origins = np.zeros_like(self._dirs32)
         self._dists = np.full(len(self._dirs32), self.max_range, dtype=np.float32)
@@ -182,7 +215,7 @@ class RayCaster:
         # maps a miss; waypoint hits overwrite t where they are nearer than the mesh.
         t = hit["tfar"]
         obstacle = hit["geomID"] == GEOM_OBSTACLE
-        img = np.zeros((3, self.rows * self.cols), dtype=np.float32)
+        img = np.zeros((3, len(t)), dtype=np.float32)
         r = float(waypoint_radius)
         reach2 = (self.max_range + r) ** 2
         px, py, pz = float(position[0]), float(position[1]), float(position[2])
@@ -214,4 +247,7 @@ class RayCaster:
                 obstacle[j] = False
         img[2] = obstacle
         np.subtract(1.0, t / np.float32(self.max_range), out=img[0])
+        if self.supersample > 1:  # per pixel: nearest return, shares of waypoint / obstacle rays
+            sub = img.reshape(3, self.rows * self.cols, self.supersample ** 2)
+            img = np.concatenate([sub[:1].max(axis=2), sub[1:].mean(axis=2, dtype=np.float32)])
         return img.reshape(3, self.rows, self.cols)
