@@ -38,14 +38,10 @@ def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float
                         ) -> np.ndarray:
     """Unit ray directions ``(rows * cols, 3)`` in the body frame (x fwd, y right, z down).
 
-    Rays are spaced evenly in azimuth and elevation; row-major, row 0 at the top.
+    Rays are spaced evenly in azimuth and elevation; row-major, row 0 at the top (the
+    ``k = 1`` case of :func:`supersampled_ray_directions`).
     """
-    az = np.radians(np.linspace(-fov_h_deg / 2, fov_h_deg / 2, cols))
-    el = np.radians(np.linspace(fov_v_deg / 2, -fov_v_deg / 2, rows))
-    el_g, az_g = np.meshgrid(el, az, indexing="ij")
-    d = np.stack([np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), -np.sin(el_g)],
-                 axis=-1)
-    return d.reshape(-1, 3)
+    return supersampled_ray_directions(rows, cols, fov_h_deg, fov_v_deg, 1)
 
 
 def supersampled_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float,
@@ -184,9 +180,8 @@ class RayCaster:
             raise ValueError(f"supersample must be a positive integer. Got {supersample!r}.")
         self.rows, self.cols, self.max_range = rows, cols, float(max_range)
         self.supersample = int(supersample)
-        self.dirs_body = (body_ray_directions(rows, cols, fov_h_deg, fov_v_deg) if supersample == 1
-                          else supersampled_ray_directions(rows, cols, fov_h_deg, fov_v_deg,
-                                                           self.supersample))  # (n, 3)
+        self.dirs_body = supersampled_ray_directions(rows, cols, fov_h_deg, fov_v_deg,
+                                                     self.supersample)  # (n, 3)
         self._dirs32 = self.dirs_body.astype(np.float32)
         self._origins = np.zeros_like(self._dirs32)
         self._dists = np.full(len(self._dirs32), self.max_range, dtype=np.float32)
