@@ -12,8 +12,8 @@
 # The gating values below were chosen on the tuning seeds 3000..3004 by
 #   guardian-policy experiment recipes/experiment_canyon.yaml --tune_only=true \
 #       --gating.d_f=null --gating.d_f_saliency=null --gating.ttc_threshold_s=null \
-#       --gating.blend_alpha=null --gating.random_rate={} --gating.random_mean_duration_s=null
-# --out=outputs/tune --workers=2 (508 s + 124 s on this machine), which wrote
+#       --gating.blend_alpha=null --gating.random_mean_duration_s=null
+# --out=outputs/tune --workers=2 (610 s on this machine, session 5), which wrote
 # recipes/experiment_canyon_tuning.json (objective: risk + 0.5 x guardian share, see
 # ExperimentConfig.tuning); the main run copies that table into results.json / results.md.
 env_id: guardian_policy/CanyonRun-v0
@@ -28,12 +28,12 @@ first_seed: 0
 rounds: 50
 paper_rounds: 10
 gating:
-  d_f: 0.3
-  d_f_saliency: 0.2
-  ttc_threshold_s: 3.5
+  d_f: 0.5
+  d_f_saliency: 0.1
+  ttc_threshold_s: 1.5
   blend_alpha: 0.5
-  random_rate: {novice_overloaded: 0.2021, novice: 0.2169, intermediate_busy: 0.1443, intermediate: 0.0906, proficient: 0.0748, veteran: 0.0402}
-  random_mean_duration_s: 0.8916
+  random_rate: {novice_overloaded: 0.1527, novice: 0.1403, intermediate_busy: 0.0925, intermediate: 0.0370, proficient: 0.0341, veteran: 0.0097}
+  random_mean_duration_s: 1.2529
   d_off_ratio: 0.8
   min_dwell_s: 0.5
   max_stale_s: 0.3

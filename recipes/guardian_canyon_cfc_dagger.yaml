@@ -5,9 +5,9 @@
 #
 #   guardian-policy record recipes/record_canyon_expert.yaml --workers=2
 #   guardian-policy train recipes/guardian_canyon_cfc.yaml
-#   guardian-policy record recipes/record_canyon_dagger.yaml          # learner: runs/guardian_canyon_cfc
+#   guardian-policy record recipes/record_canyon_dagger.yaml          # learner: runs/guardian_canyon_cfc_m40
 #   guardian-policy train recipes/guardian_canyon_cfc_dagger.yaml
-#   python -m guardian_policy.training.export runs/guardian_canyon_cfc_dagger canyon_cfc
+#   python -m guardian_policy.training.export runs/guardian_canyon_cfc_m40_dagger canyon_cfc
 policy:
   preset: canyon
   image_shape: [3, 19, 33]
@@ -21,8 +21,8 @@ policy:
   # airspeed, roll, pitch, flight_path_angle, roll_rate, pitch_rate of the env state vector
   state_indices: [0, 2, 3, 6, 7, 8]
 data:
-  root: data_local/canyon_expert
-  extra_roots: [data_local/canyon_dagger_1]
+  root: data_local/canyon_expert_m40
+  extra_roots: [data_local/canyon_dagger_m40_1]
   seq_len: 32
   stride: 16
   burn_in: 4
@@ -45,8 +45,8 @@ eval:
   env_kwargs: {mode: regular, aircraft: f16, control_rate: 20.0}
   metric: reward
   val_batches: 20
-output_dir: runs/guardian_canyon_cfc_dagger
-init_from: runs/guardian_canyon_cfc
+output_dir: runs/guardian_canyon_cfc_m40_dagger
+init_from: runs/guardian_canyon_cfc_m40
 steps: 2000
 batch_size: 32
 seed: 0

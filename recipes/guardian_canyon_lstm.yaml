@@ -3,7 +3,7 @@
 #
 #   guardian-policy record recipes/record_canyon_expert.yaml --workers=2
 #   guardian-policy train recipes/guardian_canyon_lstm.yaml
-#   python -m guardian_policy.training.export runs/guardian_canyon_lstm canyon_lstm
+#   python -m guardian_policy.training.export runs/guardian_canyon_lstm_m40 canyon_lstm
 #
 # Budget, sized for this 2-core CPU: 800 steps x 32 windows x 32 frames (~0.8M frames,
 # ~5 min at ~100 windows/s with 1 thread on an idle CPU) + 4 closed-loop evaluations on 3 validation
@@ -22,7 +22,7 @@ policy:
   # airspeed, roll, pitch, flight_path_angle, roll_rate, pitch_rate of the env state vector
   state_indices: [0, 2, 3, 6, 7, 8]
 data:
-  root: data_local/canyon_expert
+  root: data_local/canyon_expert_m40
   seq_len: 32
   stride: 16
   burn_in: 4
@@ -45,7 +45,7 @@ eval:
   env_kwargs: {mode: regular, aircraft: f16, control_rate: 20.0}
   metric: reward
   val_batches: 20
-output_dir: runs/guardian_canyon_lstm
+output_dir: runs/guardian_canyon_lstm_m40
 steps: 3000
 batch_size: 32
 seed: 0

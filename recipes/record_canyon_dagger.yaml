@@ -1,7 +1,7 @@
 # DAgger (Ross et al. 2011) for the guardian: the policy being trained flies, the expert labels.
 #
 #   guardian-policy record recipes/record_canyon_dagger.yaml \
-#       --augment.policy=runs/guardian_canyon_cfc --dataset.root=data_local/canyon_dagger_1
+#       --augment.policy=runs/guardian_canyon_cfc_m40 --dataset.root=data_local/canyon_dagger_m40_1
 #
 # Plain behaviour cloning on recipes/record_canyon_expert.yaml learns the expert's actions on
 # the expert's own states; flown alone, the clone drifts into states it never saw and crashes
@@ -22,15 +22,19 @@ env:
   fps: 20
 pilot:
   name: expert
+  # The labelling expert keeps 40 m from obstacles where the passage allows (CanyonExpert's
+  # preferred_clearance; default 22 m, hard minimum 13 m unchanged): its clone steers later
+  # and less than it does, and the wider margin leaves the clone that room (hub_card.md).
+  kwargs: {preferred_clearance: 40.0}
 dataset:
-  root: data_local/canyon_dagger_1
-  repo_id: local/canyon_dagger
+  root: data_local/canyon_dagger_m40_1
+  repo_id: local/canyon_dagger_m40_1
   robot_type: f16
   float_copy: true
 augment:
   enabled: true
   mode: policy
-  policy: runs/guardian_canyon_cfc      # round 0 (recipes/guardian_canyon_cfc.yaml): its best checkpoint
+  policy: runs/guardian_canyon_cfc_m40  # round 0 (recipes/guardian_canyon_cfc.yaml): its best checkpoint
   start_probability: 0.03               # a burst about every 1.7 s of expert flight
   warmup_steps: 20
   min_steps: 10

@@ -18,9 +18,13 @@ env:
   fps: 20
 pilot:
   name: expert
+  # The demonstrator keeps 40 m from obstacles where the passage allows (CanyonExpert's
+  # preferred_clearance; default 22 m, hard minimum 13 m unchanged): its clone steers later
+  # and less than it does, and the wider margin leaves the clone that room (hub_card.md).
+  kwargs: {preferred_clearance: 40.0}
 dataset:
-  root: data_local/canyon_expert
-  repo_id: local/canyon_expert
+  root: data_local/canyon_expert_m40
+  repo_id: local/canyon_expert_m40
   robot_type: f16
   float_copy: true        # 8-bit depth resolves 3.1 m of 800 m range; keep the float32 copy
 augment:

@@ -165,12 +165,23 @@ def test_binned_policy_save_then_load_gives_identical_actions(tmp_path: Path):
     assert torch.equal(action[:, 0], a)
 
 
-def test_configs_without_the_field_load_as_tanh():
-    policy = GuardianPolicy.from_pretrained("canyon_cfc")
-    saved = json.loads((Path(__file__).resolve().parents[1] / "guardian_policy" / "pretrained"
-                        / "canyon_cfc" / "config.json").read_text())
-    assert "action_head" not in saved
+def test_configs_without_the_field_load_as_tanh(tmp_path: Path):
+    """Policies saved before the binned head existed (no ``action_head`` key) load as tanh."""
+    import shutil
+
+    shipped = Path(__file__).resolve().parents[1] / "guardian_policy" / "pretrained" / "canyon_cfc"
+    old = tmp_path / "old"
+    shutil.copytree(shipped, old)
+    saved = json.loads((old / "config.json").read_text())
+    for key in ("action_head", "action_bins", "bin_decode_window"):
+        saved.pop(key, None)
+    (old / "config.json").write_text(json.dumps(saved))
+    policy = GuardianPolicy.from_pretrained(old)
     assert isinstance(policy.action_head, TanhHead) and policy.loss_name == "mse"
+    obs = torch.rand(2, 1, 3, 19, 33)
+    same = GuardianPolicy.from_pretrained(shipped)
+    proprio = torch.rand(2, 1, 9)
+    assert torch.equal(policy.run(obs, proprio=proprio)[0], same.run(obs, proprio=proprio)[0])
 
 
 def test_tiny_binned_run_lowers_the_loss_and_writes_a_loadable_checkpoint(tmp_path: Path):

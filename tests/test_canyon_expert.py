@@ -85,3 +85,39 @@ def test_vectorized_half_widths_equal_np_interp_exactly(n_profiles, seed):
     np.testing.assert_array_equal(got, want)
     assert CanyonExpert._half_widths(info, ds[5], h[5:8]).tolist() == [
         _half_width_reference(info, ds[5], b) for b in h[5:8]]
+
+
+def test_pilot_kwargs_reach_the_expert():
+    """``pilot: {name: expert, kwargs: ...}`` in a recording recipe tunes the expert itself."""
+    import gymnasium as gym
+
+    import guardian_policy.envs  # noqa: F401  (registers the ids)
+    from guardian_policy.data.pilots import make_pilot
+
+    env = gym.make("guardian_policy/CanyonRun-v0", flight_distance=600.0, control_rate=10.0)
+    tuned = make_pilot("expert", env, preferred_clearance=40.0)
+    assert isinstance(tuned, CanyonExpert)
+    assert tuned.preferred_clearance == 40.0 and tuned.rate_hz == 10.0
+    assert make_pilot("expert", env).preferred_clearance == 22.0
+    with pytest.raises(TypeError, match="clearence"):
+        make_pilot("expert", env, clearence=40.0)
+
+
+def test_evaluation_cli_flies_the_tuned_expert(tmp_path):
+    """``evaluation expert --expert-kwargs`` flies the expert those kwargs build, and says so."""
+    import json
+
+    from guardian_policy.pilots.flight import fly
+    from guardian_policy.training.evaluation import main
+
+    out = main(["expert", "--first-seed", "10000", "--episodes", "1", "--env-kwargs",
+                '{"mode": "regular", "flight_distance": 900.0}', "--expert-kwargs",
+                '{"preferred_clearance": 40.0, "k_bank": 2.0}', "--json", str(tmp_path / "e.json")])
+    direct, tuned = fly(CanyonExpert(preferred_clearance=40.0, k_bank=2.0),
+                        CanyonRunEnv(flight_distance=900.0), 10_000, trace=True)
+    _, default = fly(CanyonExpert(), CanyonRunEnv(flight_distance=900.0), 10_000, trace=True)
+    assert out["per_episode"][0] == direct
+    assert not np.array_equal(tuned["action"], default["action"])  # the kwargs changed the flight
+    assert json.loads((tmp_path / "e.json").read_text())["expert_kwargs"]["k_bank"] == 2.0
+    with pytest.raises(SystemExit):
+        main(["canyon_cfc", "--expert-kwargs", "{}"])

@@ -92,6 +92,24 @@ def test_a_rerun_reuses_finished_cells_and_writes_the_same_results(policies, tmp
         assert first[key] == second[key], key
 
 
+def test_retrained_weights_under_the_same_name_are_flown_again(policies, tmp_path):
+    """A cell is keyed on the policy files' content, not the name: new weights in the same
+    folder (a retrained ``canyon_cfc``) must not reuse the old weights' flights."""
+    import shutil
+
+    from guardian_policy.experiment.run import _cell_id, plan
+
+    guardian = tmp_path / "guardian"
+    shutil.copytree(policies["cfc"], guardian)
+    cfg = parse_recipe(ExperimentConfig, [*mini_args(policies, tmp_path / "run"), f"--guardian={guardian}"])
+    cell = plan(cfg, cfg.gating)[0][0]
+    before = _cell_id(cell, cfg)
+    assert _cell_id(cell, cfg) == before  # a deterministic key
+    torch.manual_seed(1)
+    GuardianPolicy(GuardianConfig(head="cfc", state_indices=[0, 2, 3, 6, 7, 8])).save_pretrained(guardian)
+    assert _cell_id(cell, cfg) != before
+
+
 def test_two_seed_ranges_merged_equal_one_run_over_both(policies, tmp_path):
     from guardian_policy.experiment.merge import main as merge_main
 
@@ -159,3 +177,26 @@ def test_guardian_alone_takes_every_step_and_a_baseline_gate_decides(policies):
     # a fixed 25% guardian share: never the majority, so never counted as an intervention
     assert blend[0]["intervention_rate"] == 0.0
     assert blend[0]["guardian_share"] == pytest.approx(0.25, abs=1e-6)
+
+
+def test_tuning_rederives_the_random_gate_from_the_gaze_flights(policies, tmp_path):
+    """With ``random_mean_duration_s`` null the random gate's rates come from the tuning's
+    gaze flights, whatever rates the recipe still holds (a CLI ``{}`` does not clear them)."""
+    import dataclasses
+
+    from guardian_policy.experiment.run import tune
+
+    args = mini_args(policies, tmp_path / "tune", conditions="[pilot_alone, attention_gated_gaze, random_gating]")
+    args = [a for a in args if not a.startswith(("--gating.d_f=", "--gating.random_mean_duration_s"))]
+    args += ["--profiles=[novice]", "--tuning.rounds=1", "--tuning.d_f=[0.05, 0.3]", "--gating.d_f=null",
+             "--gating.random_mean_duration_s=null"]
+    stale = parse_recipe(ExperimentConfig, [*args, "--gating.random_rate={novice: 0.9123}"])
+    assert stale.gating.random_rate["novice"] == 0.9123
+    gating, table = tune(stale, tmp_path / "tune")
+    fresh = parse_recipe(ExperimentConfig, args)
+    fresh = dataclasses.replace(fresh, gating=dataclasses.replace(fresh.gating, random_rate={}))
+    fresh_gating, _ = tune(fresh, tmp_path / "tune")  # the same flights, reused from the cells
+    assert gating.random_rate == fresh_gating.random_rate != {"novice": 0.9123}
+    rows = {r["value"]: r for r in table["grids"]["attention_gated_gaze"]["rows"]}
+    assert gating.d_f in rows and 0.0 <= gating.random_rate["novice"] <= 0.95
+    assert gating.random_mean_duration_s is not None and gating.random_mean_duration_s >= 1 / 20

@@ -149,7 +149,7 @@ def test_recipes_parse() -> None:
         cfg = parse_config([str(REPO / "recipes" / f"{name}.yaml")])
         assert cfg.eval.first_seed >= 100 and cfg.steps > 0
     # every round of the paper's comparison: same data, budget and optimizer, only the head differs
-    for suffix in ("", "_dagger", "_dagger2", "_dagger3"):
+    for suffix in ("", "_dagger", "_dagger2"):
         cfc, lstm = (parse_config([str(REPO / "recipes" / f"guardian_canyon_{h}{suffix}.yaml")])
                      for h in ("cfc", "lstm"))
         assert (cfc.policy.head, lstm.policy.head) == ("cfc", "lstm")

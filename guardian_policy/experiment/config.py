@@ -36,7 +36,8 @@ class GatingConfig:
     random_rate: dict[str, float] = field(default_factory=dict)
     """``random_gating``: per profile, ``attention_gated_gaze``'s intervention rate on the tuning seeds."""
     random_mean_duration_s: float | None = None
-    """``random_gating``: mean intervention length, ``attention_gated_gaze``'s on the tuning seeds (s)."""
+    """``random_gating``: mean intervention length, ``attention_gated_gaze``'s on the tuning seeds (s).
+    ``null`` re-derives it and every profile's ``random_rate`` (the tuning's gaze flights)."""
     guardian_weight: float = 50.0
     """``Q_G / Q_h`` of the cooperative QP: with ``I = 1`` the guardian holds ~98% of the authority."""
     horizon: int = 10

@@ -68,10 +68,27 @@ def _d_f(gating: GatingConfig, condition: str) -> float:
     return gating.d_f
 
 
+def _model_digest(name_or_path: str) -> str:
+    """SHA-256 of a saved policy's files: a name (``canyon_cfc``) stays the same when its
+    weights are retrained, so the cells key on what the folder holds."""
+    from guardian_policy.policies.modeling_guardian import (
+        CONFIG_NAME,
+        WEIGHTS_NAME,
+        resolve_pretrained,
+    )
+
+    folder = resolve_pretrained(name_or_path)
+    h = hashlib.sha256()
+    for name in (CONFIG_NAME, WEIGHTS_NAME):
+        h.update((folder / name).read_bytes())
+    return h.hexdigest()
+
+
 def _cell_id(cell: Cell, cfg: ExperimentConfig) -> str:
     """Content hash of what decides a cell's flights (so a resumed run reuses only its own)."""
     what = {"cell": dataclasses.asdict(cell), "env": [cfg.env_id, cfg.env_kwargs],
-            "models": [cfg.guardian, cfg.pilot_model], "gating": dataclasses.asdict(cfg.gating) | {
+            "models": [_model_digest(str(cfg.guardian)), _model_digest(str(cfg.pilot_model))],
+            "gating": dataclasses.asdict(cfg.gating) | {
                 "random_rate": None, "d_f": None, "ttc_threshold_s": None, "blend_alpha": None,
                 "random_mean_duration_s": None, "d_f_saliency": None}}
     text = json.dumps(what, sort_keys=True, default=str)
@@ -225,9 +242,13 @@ def tune(cfg: ExperimentConfig, out: Path) -> tuple[GatingConfig, dict]:
             on_steps += taking
             onsets += sum(len(r["intervention_onsets_s"]) for r in recs)
         dt = 1.0 / cfg.control_rate
-        chosen["random_rate"] = {**rates, **g.random_rate}
         if g.random_mean_duration_s is None:
+            # rate and spell length describe one gate: re-derive both, so that a recipe's
+            # rates from an earlier guardian do not survive its retuning
+            chosen["random_rate"] = rates
             chosen["random_mean_duration_s"] = max(dt, on_steps * dt / max(onsets, 1))
+        else:
+            chosen["random_rate"] = {**rates, **g.random_rate}
         table["random_gating"] = {"rate": chosen["random_rate"],
                                   "mean_duration_s": chosen["random_mean_duration_s"]}
     table["chosen"] = {k: chosen[k] for k in ("d_f", "d_f_saliency", "ttc_threshold_s", "blend_alpha",

@@ -85,7 +85,8 @@ def pilot_names() -> list[str]:
 
 
 def make_pilot(name: str, env: Any, **kwargs: Any) -> Pilot:
-    """Build the pilot called ``name`` for ``env``; ``kwargs`` go to the wrapper.
+    """Build the pilot called ``name`` for ``env``; ``kwargs`` go to the wrapper, or for
+    ``expert`` to the expert itself (e.g. ``CanyonExpert(preferred_clearance=40.0)``).
 
     Raises:
         ValueError: ``name`` is not a known pilot (the message lists them).
@@ -95,9 +96,9 @@ def make_pilot(name: str, env: Any, **kwargs: Any) -> Pilot:
         raise ValueError(f"pilot must be one of {[*CLASSIC, *profiles]}. Got {name!r}.")
     if name == "noop":
         return NoopPilot(int(env.action_space.shape[0]))
-    expert = make_expert(env)
     if name == "expert":
-        return expert
+        return make_expert(env, **kwargs)
+    expert = make_expert(env)
     if name == "noisy":
         return NoisyPilot(expert, **kwargs)
     if name == "laggy":

@@ -258,8 +258,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--mode", default=None, help="CanyonRun mode (sets env-kwargs' mode)")
     ap.add_argument("--reset-options", type=json.loads, default=None,
                     help="JSON list of env.reset options, cycled over the episodes")
+    ap.add_argument("--expert-kwargs", type=json.loads, default=None,
+                    help='with policy "expert": JSON keyword arguments of the expert '
+                         '(e.g. {"preferred_clearance": 40.0})')
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
     args = ap.parse_args(argv)
+    if args.expert_kwargs is not None and args.policy != "expert":
+        ap.error(f"--expert-kwargs applies to the policy 'expert' only. Got policy {args.policy!r}.")
     import torch
 
     torch.set_num_threads(1)
@@ -271,7 +276,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         from guardian_policy.pilots.registry import make_expert
 
         env = make_eval_env(args.env_id, env_kwargs)
-        policy: Any = make_expert(env)
+        policy: Any = make_expert(env, **(args.expert_kwargs or {}))
         env.close()
     else:
         from guardian_policy.policies import GuardianPolicy
@@ -281,6 +286,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     out = evaluate_policy(policy, seeds, env_id=args.env_id, env_kwargs=env_kwargs,
                           reset_options=args.reset_options, progress=True)
     out["policy"] = args.policy
+    if args.expert_kwargs is not None:
+        out["expert_kwargs"] = args.expert_kwargs
     # what was flown, so that the figures can be re-flown (the shipped policies' test does)
     out["env"] = {"env_id": args.env_id, "env_kwargs": env_kwargs, "reset_options": args.reset_options}
     print(f"{args.policy}: {format_figures(out)} on seeds {seeds.start}..{seeds.stop - 1} "
