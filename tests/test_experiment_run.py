@@ -200,3 +200,13 @@ def test_tuning_rederives_the_random_gate_from_the_gaze_flights(policies, tmp_pa
     rows = {r["value"]: r for r in table["grids"]["attention_gated_gaze"]["rows"]}
     assert gating.d_f in rows and 0.0 <= gating.random_rate["novice"] <= 0.95
     assert gating.random_mean_duration_s is not None and gating.random_mean_duration_s >= 1 / 20
+
+
+def test_a_run_without_pilot_model_keys_its_cells(policies, tmp_path):
+    """``pilot_model: null`` (no saliency condition) is a valid experiment, and its cells key."""
+    from guardian_policy.experiment.run import _cell_id, plan
+
+    cfg = parse_recipe(ExperimentConfig, [*mini_args(policies, tmp_path / "run"), "--pilot_model=null"])
+    assert cfg.pilot_model is None
+    cell = plan(cfg, cfg.gating)[0][0]
+    assert _cell_id(cell, cfg) != _cell_id(cell, parse_recipe(ExperimentConfig, mini_args(policies, tmp_path)))

@@ -87,7 +87,7 @@ def _model_digest(name_or_path: str) -> str:
 def _cell_id(cell: Cell, cfg: ExperimentConfig) -> str:
     """Content hash of what decides a cell's flights (so a resumed run reuses only its own)."""
     what = {"cell": dataclasses.asdict(cell), "env": [cfg.env_id, cfg.env_kwargs],
-            "models": [_model_digest(str(cfg.guardian)), _model_digest(str(cfg.pilot_model))],
+            "models": [_model_digest(cfg.guardian), cfg.pilot_model and _model_digest(cfg.pilot_model)],
             "gating": dataclasses.asdict(cfg.gating) | {
                 "random_rate": None, "d_f": None, "ttc_threshold_s": None, "blend_alpha": None,
                 "random_mean_duration_s": None, "d_f_saliency": None}}
