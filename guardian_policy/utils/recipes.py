@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 T = TypeVar("T")
 
@@ -15,7 +17,9 @@ class RecipeError(ValueError):
 def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ...] = ()) -> T:
     """``config_class`` from ``[RECIPE, --a.b=value ...]`` (``RECIPE`` may be omitted: defaults).
 
-    A bare ``--NAME`` for a name in ``flags`` means ``--NAME=true``.
+    A bare ``--NAME`` for a name in ``flags`` means ``--NAME=true``. An override whose value
+    is a mapping replaces the recipe's mapping whole (``--pilot.kwargs={}`` empties it;
+    draccus alone would merge the two, so a key could not be taken out).
 
     Raises:
         FileNotFoundError: ``RECIPE`` is not a file.
@@ -31,8 +35,16 @@ def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ..
             raise FileNotFoundError(f"RECIPE must be a YAML file. Got {recipe!r} (no such file).")
     argv = [f"{a}=true" if a in {f"--{f}" for f in flags} else a for a in argv]
     where = f"recipe {recipe}" if recipe else "the config"
+    trimmed = _without_overridden_mappings(recipe, argv) if recipe else None
+    path = recipe
+    if trimmed is not None:
+        import yaml
+
+        fd, path = tempfile.mkstemp(suffix=".yaml", prefix="recipe-")
+        with os.fdopen(fd, "w") as f:
+            yaml.safe_dump(trimmed, f, sort_keys=False)
     try:
-        return draccus.parse(config_class=config_class, config_path=recipe, args=argv)
+        return draccus.parse(config_class=config_class, config_path=path, args=argv)
     except (DecodingError, ParsingError) as err:
         # a field's own check (__post_init__) says what is wrong better than draccus does
         cause = err.__cause__
@@ -45,3 +57,32 @@ def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ..
         raise RecipeError(
             f"the overrides {bad} must name {config_class.__name__} fields (--a.b=value); see --help."
         ) from err
+    finally:
+        if trimmed is not None:
+            os.unlink(path)
+
+
+def _without_overridden_mappings(recipe: str, argv: list[str]) -> dict[str, Any] | None:
+    """The recipe's YAML less each mapping an override gives whole; None when there is none."""
+    import yaml
+
+    data = yaml.safe_load(Path(recipe).read_text())
+    if not isinstance(data, dict):
+        return None
+    dropped = False
+    for arg in argv:
+        key, eq, value = arg.removeprefix("--").partition("=")
+        if not (arg.startswith("--") and eq):
+            continue
+        try:
+            given = yaml.safe_load(value)
+        except yaml.YAMLError:
+            continue
+        *parents, last = key.split(".")
+        node: Any = data
+        for name in parents:
+            node = node.get(name) if isinstance(node, dict) else None
+        if isinstance(given, dict) and isinstance(node, dict) and isinstance(node.get(last), dict):
+            del node[last]
+            dropped = True
+    return data if dropped else None
