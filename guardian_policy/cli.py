@@ -5,7 +5,7 @@
     guardian-policy train RECIPE [--a.b=value ...] [--resume] behaviour cloning
     guardian-policy experiment RECIPE [--out=DIR] [--workers=N] the paper's experiment (main job)
     guardian-policy experiment-merge DIR... --out DIR        join runs split by seed range
-    guardian-policy demo [--out DIR]                         the pilots flying alone
+    guardian-policy demo [--env canyon|forest] [--out DIR]   the pilots flying alone
     guardian-policy play canyon --guardian PATH              fly yourself with the guardian
 
 Each subcommand's own ``--help`` lists its options and their defaults.
@@ -62,7 +62,7 @@ def _bench(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from guardian_policy.apps.demo import run_demo
 
-    run_demo(out=args.out, episodes=args.episodes, seed=args.seed, workers=args.workers)
+    run_demo(out=args.out, episodes=args.episodes, seed=args.seed, workers=args.workers, env=args.env)
     return 0
 
 
@@ -93,8 +93,13 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (_, text) in PASSTHROUGH.items():
         sub.add_parser(name, help=text)  # listed in --help; main() hands them their arguments
 
+    from guardian_policy.apps.demo import ENVS as DEMO_ENVS
+
     demo = sub.add_parser("demo", help="the simulated pilots and the expert flying alone")
-    demo.add_argument("--out", default="outputs/demo", help="output folder (default outputs/demo)")
+    demo.add_argument("--env", default="canyon", choices=sorted(DEMO_ENVS),
+                      help="environment: canyon (CanyonRun, the default) or forest (ForestTarget)")
+    demo.add_argument("--out", default=None,
+                      help="output folder (default outputs/demo; outputs/demo_forest with --env forest)")
     demo.add_argument("--episodes", type=int, default=None, help="episodes per pilot (default 20)")
     demo.add_argument("--seed", type=int, default=None, help="first evaluation seed (default 0)")
     demo.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")

@@ -80,6 +80,39 @@ def test_demo_writes_table_and_plots(tmp_path):
     assert "| expert |" in (tmp_path / "results.md").read_text()
 
 
+def test_forest_demo_flies_the_forest_pilots(tmp_path):
+    import json
+
+    from guardian_policy.apps.demo import run_demo
+
+    # 2 s flights at a tiny resolution: the pilots fly on the state, not the image
+    forest = {"resolution": (18, 32), "max_time": 2.0}
+    report = run_demo(tmp_path, episodes=1, seed=3, workers=1, env="forest", env_kwargs=forest)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["env"] == "guardian_policy/ForestTarget-v0"
+    assert saved["pilots"] == ["expert", *load_profiles()] and set(saved["table"]) == set(saved["pilots"])
+    assert all(ep["steps"] == 20 and ep["success"] is not None for ep in saved["episodes"])
+    # ForestTarget reports reaching the chair, not waypoints
+    assert all("success_rate" in row and "waypoint_fraction" not in row for row in saved["table"].values())
+    md = (tmp_path / "results.md").read_text()
+    assert md.startswith("# ForestTarget:") and "target reached" in md and "waypoints" not in md
+    for name in report["plots"]:
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_demo_rejects_an_unknown_env(tmp_path, capsys):
+    from guardian_policy.apps.demo import run_demo
+    from guardian_policy.cli import build_parser
+
+    with pytest.raises(ValueError, match=r"env must be one of \['canyon', 'forest'\]\. Got 'moon'"):
+        run_demo(tmp_path, episodes=1, env="moon")
+    assert not any(tmp_path.iterdir())  # refused before any output
+    assert build_parser().parse_args(["demo", "--env", "forest"]).env == "forest"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["demo", "--env", "moon"])
+    assert "invalid choice: 'moon'" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("k,n", [(23, 50), (0, 10), (10, 10), (3, 100)])
 def test_wilson_interval_matches_scipy(k, n):
     from scipy.stats import binomtest

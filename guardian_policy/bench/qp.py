@@ -29,6 +29,8 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import io  # noqa: E402
 import json  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -75,6 +77,38 @@ def _dense_qp(layer: CooperativeQP, pb: dict[str, torch.Tensor]) -> tuple[torch.
     lo = torch.cat([layer.u_min.repeat(1, H).expand(Bsz, -1), -Y_BOUND - f], 1)
     hi = torch.cat([layer.u_max.repeat(1, H).expand(Bsz, -1), Y_BOUND - f], 1)
     return P, q, G, lo, hi
+
+
+class _Discard(io.TextIOBase):
+    """A text stream that drops what it is given (nothing accumulates over many solves)."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+
+def solve_osqp(P: np.ndarray, q: np.ndarray, G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``argmin 1/2 x'Px + q'x`` s.t. ``lo <= G x <= hi`` by OSQP through qpsolvers (tight
+    tolerances, polishing on), printing nothing.
+
+    OSQP 1.x prints "Polishing not needed - no active set detected at optimal point" on
+    every solve whose optimum touches no constraint, whatever ``verbose`` says (the line is
+    not guarded by it). Its Python extension writes it through ``sys.stdout``, so redirecting
+    that silences it without touching the solve; the redirect costs ~1.4 us against ~1.1 ms
+    for the whole call (measured on this 2-core machine at n = 20, k = 40).
+
+    Args:
+        P: (n, n) symmetric positive semidefinite cost.
+        q: (n,) linear cost.
+        G: (k, n) constraint matrix.
+        lo, hi: (k,) bounds of ``G x``.
+
+    Returns:
+        (n,) the solution (None where OSQP finds none, as qpsolvers returns).
+    """
+    with contextlib.redirect_stdout(_Discard()):
+        return qpsolvers.solve_qp(P, q, np.vstack([G, -G]), np.concatenate([hi, -lo]),
+                                  solver="osqp", eps_abs=1e-9, eps_rel=1e-9,
+                                  max_iter=100000, polish=True, verbose=False)
 
 
 def _closed_loop(layer: CooperativeQP, steps: int, seed: int) -> list[dict[str, torch.Tensor]]:
@@ -134,10 +168,7 @@ def _bench_sequence(layer: CooperativeQP, seq: list[dict[str, torch.Tensor]],
         return qp.results.x
 
     def osqp(i: int | None = None) -> np.ndarray:
-        P, q, G, lo, hi = mats[step("osqp") if i is None else i]
-        return qpsolvers.solve_qp(P, q, np.vstack([G, -G]), np.concatenate([hi, -lo]),
-                                  solver="osqp", eps_abs=1e-9, eps_rel=1e-9,
-                                  max_iter=100000, polish=True)
+        return solve_osqp(*mats[step("osqp") if i is None else i])
 
     t = time_calls({"ours": ours, "proxqp_bare": bare, "osqp": osqp}, repeats=repeats)
     x_ours = np.stack([ours(i) for i in range(len(seq))])
