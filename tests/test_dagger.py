@@ -266,8 +266,9 @@ def test_init_from_starts_from_the_saved_weights(init_run, learner: Path) -> Non
 def test_init_from_rejects_another_architecture(learner: Path, tmp_path: Path) -> None:
     cfg = parse_config([*TINY, "--steps=1", "--policy.hidden_size=12", f"--init_from={learner}",
                         f"--output_dir={tmp_path / 'run'}"])
-    with pytest.raises(ValueError, match="init_from"):
+    with pytest.raises(ValueError, match=r"init_from .* differ in \{'hidden_size': \(8, 12\)\}"):
         train(cfg)
+    assert not (tmp_path / "run").exists()  # refused before the run folder was written
 
 
 def test_extra_roots_join_the_episodes(init_run) -> None:

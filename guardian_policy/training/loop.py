@@ -161,6 +161,23 @@ def _truncate_metrics(path: Path, step: int) -> None:
         ckpt.atomic_write_text(path, "".join(ln + "\n" for ln in kept))
 
 
+def _initial_weights(cfg: TrainConfig) -> dict[str, torch.Tensor] | None:
+    """``cfg.init_from``'s weights (None without one), after checking that its architecture
+    is the recipe's policy."""
+    if not cfg.init_from:
+        return None
+    from guardian_policy.policies import GuardianPolicy
+
+    start = GuardianPolicy.from_pretrained(cfg.init_from, write_saliency=False)
+    theirs, ours = start.config.to_dict(), cfg.policy.to_dict()
+    if theirs != ours:
+        differ = {k: (theirs.get(k), ours.get(k)) for k in sorted(set(theirs) | set(ours))
+                  if theirs.get(k) != ours.get(k)}
+        raise ValueError(f"init_from {cfg.init_from} has another architecture than the recipe's "
+                         f"policy; (init_from, recipe) differ in {differ}.")
+    return start.state_dict()
+
+
 def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     """Train a policy by behaviour cloning as ``cfg`` says; return the final metrics.
 
@@ -195,6 +212,9 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     set_seed(cfg.seed)  # python, numpy, torch: model init depends only on the seed
     device = accelerator.device
 
+    # checked before the run folder is written, so a wrong init_from leaves nothing behind
+    start_weights = _initial_weights(cfg)
+
     # --- run folder: config, dataset fingerprint ---
     run_dir = _prepare_run_dir(cfg, main)
     accelerator.wait_for_everyone()
@@ -222,11 +242,8 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
 
     # --- policy, optimizer, schedule ---
     policy = GuardianPolicy(cfg.policy, write_saliency=False)
-    if cfg.init_from:
-        start_policy = GuardianPolicy.from_pretrained(cfg.init_from, write_saliency=False)
-        if start_policy.config.to_dict() != cfg.policy.to_dict():
-            raise ValueError(f"init_from {cfg.init_from} has another architecture than the recipe's policy.")
-        policy.load_state_dict(start_policy.state_dict())
+    if start_weights is not None:
+        policy.load_state_dict(start_weights)
     model = BehaviourCloning(policy)
     o = cfg.optim
     optimizer = torch.optim.AdamW(model.parameters(), lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
