@@ -13,7 +13,7 @@
 #   guardian-policy experiment recipes/experiment_canyon.yaml --tune_only=true \
 #       --gating.d_f=null --gating.d_f_saliency=null --gating.ttc_threshold_s=null \
 #       --gating.blend_alpha=null --gating.random_mean_duration_s=null
-# --out=outputs/tune --workers=2 (610 s on this machine, session 5), which wrote
+# --out=outputs/tune --workers=2 (592 s on this machine, session 6), which wrote
 # recipes/experiment_canyon_tuning.json (objective: risk + 0.5 x guardian share, see
 # ExperimentConfig.tuning); the main run copies that table into results.json / results.md.
 env_id: guardian_policy/CanyonRun-v0
@@ -28,12 +28,12 @@ first_seed: 0
 rounds: 50
 paper_rounds: 10
 gating:
-  d_f: 0.5
+  d_f: 0.4
   d_f_saliency: 0.1
-  ttc_threshold_s: 1.5
+  ttc_threshold_s: 3.5
   blend_alpha: 0.5
-  random_rate: {novice_overloaded: 0.1527, novice: 0.1403, intermediate_busy: 0.0925, intermediate: 0.0370, proficient: 0.0341, veteran: 0.0097}
-  random_mean_duration_s: 1.2529
+  random_rate: {novice_overloaded: 0.1790, novice: 0.1252, intermediate_busy: 0.1113, intermediate: 0.0495, proficient: 0.0409, veteran: 0.0195}
+  random_mean_duration_s: 1.0473
   d_off_ratio: 0.8
   min_dwell_s: 0.5
   max_stale_s: 0.3
@@ -42,8 +42,9 @@ gating:
 tuning:
   first_seed: 3000
   rounds: 5
-  d_f: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5]
-  ttc_threshold_s: [1.5, 2.5, 3.5, 5.0]
+  # session 5 chose values at both grids' edges (d_f 0.5, TTC 1.5 s): the grids reach past them
+  d_f: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]
+  ttc_threshold_s: [1.0, 1.5, 2.5, 3.5, 5.0]
   blend_alpha: [0.25, 0.5, 0.75]
   intervention_cost: 0.5
 sweep:

@@ -10,8 +10,9 @@
 #   guardian-policy record recipes/record_canyon_dagger.yaml --seed=1300 \
 #       --augment.policy=runs/guardian_canyon_cfc_m40_dagger --dataset.root=data_local/canyon_dagger_m40_2 \
 #       --dataset.repo_id=local/canyon_dagger_m40_2
-#   guardian-policy train recipes/guardian_canyon_lstm_dagger2.yaml               # round 2 (shipped)
-#   python -m guardian_policy.training.export runs/guardian_canyon_lstm_m40_dagger2 canyon_lstm
+#   guardian-policy train recipes/guardian_canyon_lstm_dagger2.yaml               # round 2
+#
+# Rounds 3 to 5 follow: recipes/guardian_canyon_lstm_dagger3.yaml .. _dagger5.yaml (round 5 ships).
 policy:
   preset: canyon
   image_shape: [3, 19, 33]

@@ -210,3 +210,22 @@ def test_a_run_without_pilot_model_keys_its_cells(policies, tmp_path):
     assert cfg.pilot_model is None
     cell = plan(cfg, cfg.gating)[0][0]
     assert _cell_id(cell, cfg) != _cell_id(cell, parse_recipe(ExperimentConfig, mini_args(policies, tmp_path)))
+
+
+@pytest.mark.parametrize("recipe", ["experiment_canyon.yaml"])
+def test_recipe_gating_is_its_tuning_tables_choice(recipe: str) -> None:
+    """The recipe's thresholds are the ones its tuning table chose (results.md prints that
+    table as their source, so a retune must update both)."""
+    cfg = parse_recipe(ExperimentConfig, [str(REPO / "recipes" / recipe)])
+    chosen = json.loads((REPO / cfg.tuning_table).read_text())["chosen"]
+    g = cfg.gating
+    assert (g.d_f, g.d_f_saliency, g.ttc_threshold_s, g.blend_alpha) == (
+        chosen["d_f"], chosen["d_f_saliency"], chosen["ttc_threshold_s"], chosen["blend_alpha"])
+    assert g.random_mean_duration_s == pytest.approx(chosen["random_mean_duration_s"], abs=5e-5)
+    assert g.random_rate.keys() == chosen["random_rate"].keys()
+    for profile, rate in chosen["random_rate"].items():
+        assert g.random_rate[profile] == pytest.approx(rate, abs=5e-5), profile
+    # every chosen value is one its grid flew
+    for grid in json.loads((REPO / cfg.tuning_table).read_text())["grids"].values():
+        values = [row["value"] for row in grid["rows"]]
+        assert grid["chosen"] in values

@@ -149,12 +149,20 @@ def test_recipes_parse() -> None:
         cfg = parse_config([str(REPO / "recipes" / f"{name}.yaml")])
         assert cfg.eval.first_seed >= 100 and cfg.steps > 0
     # every round of the paper's comparison: same data, budget and optimizer, only the head differs
-    for suffix in ("", "_dagger", "_dagger2"):
+    previous = None
+    for suffix in ("", "_dagger", "_dagger2", "_dagger3", "_dagger4", "_dagger5"):
         cfc, lstm = (parse_config([str(REPO / "recipes" / f"guardian_canyon_{h}{suffix}.yaml")])
                      for h in ("cfc", "lstm"))
         assert (cfc.policy.head, lstm.policy.head) == ("cfc", "lstm")
         assert (cfc.steps, cfc.batch_size, cfc.data, cfc.optim, cfc.augment, cfc.eval) == (
             lstm.steps, lstm.batch_size, lstm.data, lstm.optim, lstm.augment, lstm.eval)
+        # each DAgger round continues the previous round on its data plus one new recording
+        if previous is not None:
+            assert (cfc.init_from, lstm.init_from) == (previous[0].output_dir, previous[1].output_dir)
+            assert cfc.data.root == previous[0].data.root
+            assert cfc.data.extra_roots[:-1] == previous[0].data.extra_roots
+            assert cfc.data.extra_roots[-1] not in (cfc.data.root, *previous[0].data.extra_roots)
+        previous = (cfc, lstm)
 
 
 def test_pieces() -> None:

@@ -73,8 +73,8 @@ class TuningConfig:
 
     first_seed: int = 3000
     rounds: int = 5
-    d_f: list[float] = field(default_factory=lambda: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5])
-    ttc_threshold_s: list[float] = field(default_factory=lambda: [1.5, 2.5, 3.5, 5.0])
+    d_f: list[float] = field(default_factory=lambda: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7])
+    ttc_threshold_s: list[float] = field(default_factory=lambda: [1.0, 1.5, 2.5, 3.5, 5.0])
     blend_alpha: list[float] = field(default_factory=lambda: [0.25, 0.5, 0.75])
     intervention_cost: float = 0.5
 
