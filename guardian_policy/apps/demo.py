@@ -35,8 +35,6 @@ from guardian_policy.utils.stats import wilson_interval
 
 #: ``--env`` name -> gymnasium id (the short names ``guardian-policy play`` takes)
 ENVS: dict[str, str] = {"canyon": CANYON_RUN_ID, "forest": FOREST_TARGET_ID}
-# the default env's id, for code that imported it when the demo flew CanyonRun only
-ENV_ID = ENVS["canyon"]
 
 
 def summarize(results: list[EpisodeResult]) -> dict[str, dict]:

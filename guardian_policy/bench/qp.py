@@ -79,13 +79,6 @@ def _dense_qp(layer: CooperativeQP, pb: dict[str, torch.Tensor]) -> tuple[torch.
     return P, q, G, lo, hi
 
 
-class _Discard(io.TextIOBase):
-    """A text stream that drops what it is given (nothing accumulates over many solves)."""
-
-    def write(self, text: str) -> int:
-        return len(text)
-
-
 def solve_osqp(P: np.ndarray, q: np.ndarray, G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """``argmin 1/2 x'Px + q'x`` s.t. ``lo <= G x <= hi`` by OSQP through qpsolvers (tight
     tolerances, polishing on), printing nothing.
@@ -93,7 +86,7 @@ def solve_osqp(P: np.ndarray, q: np.ndarray, G: np.ndarray, lo: np.ndarray, hi: 
     OSQP 1.x prints "Polishing not needed - no active set detected at optimal point" on
     every solve whose optimum touches no constraint, whatever ``verbose`` says (the line is
     not guarded by it). Its Python extension writes it through ``sys.stdout``, so redirecting
-    that silences it without touching the solve; the redirect costs ~1.4 us against ~1.1 ms
+    that silences it without touching the solve; the redirect (printing included) costs ~1 us against ~1.1 ms
     for the whole call (measured on this 2-core machine at n = 20, k = 40).
 
     Args:
@@ -105,7 +98,7 @@ def solve_osqp(P: np.ndarray, q: np.ndarray, G: np.ndarray, lo: np.ndarray, hi: 
     Returns:
         (n,) the solution (None where OSQP finds none, as qpsolvers returns).
     """
-    with contextlib.redirect_stdout(_Discard()):
+    with contextlib.redirect_stdout(io.StringIO()):  # a fresh buffer a call, dropped after it
         return qpsolvers.solve_qp(P, q, np.vstack([G, -G]), np.concatenate([hi, -lo]),
                                   solver="osqp", eps_abs=1e-9, eps_rel=1e-9,
                                   max_iter=100000, polish=True, verbose=False)

@@ -76,12 +76,10 @@ def _model_digest(name_or_path: str) -> str:
         WEIGHTS_NAME,
         resolve_pretrained,
     )
+    from guardian_policy.training.checkpoint import file_sha256
 
     folder = resolve_pretrained(name_or_path)
-    h = hashlib.sha256()
-    for name in (CONFIG_NAME, WEIGHTS_NAME):
-        h.update((folder / name).read_bytes())
-    return h.hexdigest()
+    return "+".join(file_sha256(folder / name) for name in (CONFIG_NAME, WEIGHTS_NAME))
 
 
 def _cell_id(cell: Cell, cfg: ExperimentConfig) -> str:

@@ -51,7 +51,8 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return path
 
 
-def _sha256(path: Path, chunk: int = 1 << 20) -> str:
+def file_sha256(path: str | Path, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file's bytes, read in ``chunk``-byte blocks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(chunk):
@@ -72,10 +73,10 @@ def dataset_fingerprint(root: str | Path) -> dict[str, Any]:
     if not info.is_file():
         raise FileNotFoundError(f"root must be a LeRobot dataset folder with meta/info.json. Got {root}.")
     files = {
-        str(p.relative_to(root)): {"size": p.stat().st_size, "sha256": _sha256(p)}
+        str(p.relative_to(root)): {"size": p.stat().st_size, "sha256": file_sha256(p)}
         for p in sorted((root / "data").rglob("*.parquet"))
     }
-    body = {"info_sha256": _sha256(info), "files": files}
+    body = {"info_sha256": file_sha256(info), "files": files}
     digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
     return {"root": str(root), **body, "fingerprint": digest}
 
