@@ -233,3 +233,44 @@ def test_state_perturbation_uses_env_hook():
         Perturber(cfg, -np.ones(2), np.ones(2), gym.make(TOY_ID))
     with pytest.raises(ValueError, match="augment.min_steps and augment.max_steps"):
         AugmentConfig(min_steps=5, max_steps=2)
+
+
+def _replay_config(root, source, max_steps=25, **env_kwargs):
+    cfg = toy_record_config(str(root), episodes=3, max_steps=max_steps, seed=7, **env_kwargs)
+    cfg.pilot.name, cfg.pilot.kwargs = "replay", {"root": str(source)}
+    return cfg
+
+
+def test_replay_pilot_re_records_under_another_sensor(recorded, tmp_path):
+    """Re-recording with the replay pilot keeps every label, applied action, perturbation
+    flag, gaze and state of the source (its perturbed frames included); with the same env
+    kwargs the images are bit-identical too, with a smaller image only the images change."""
+    source, _ = recorded
+    _, src = _columns(source)
+    assert (src["action"] != src["action.applied"]).any()  # the fixture has perturbed frames
+    same = record_to(_replay_config(tmp_path / "same", source), tmp_path / "same", [7, 8, 9])
+    small = record_to(_replay_config(tmp_path / "small", source, rows=6, cols=8),
+                      tmp_path / "small", [7, 8, 9])
+    assert same.frames == small.frames == len(src["index"])
+    _, a = _columns(tmp_path / "same")
+    _, b = _columns(tmp_path / "small")
+    for key in ("action", "action.applied", "perturbed", "observation.gaze", "observation.state",
+                "next.reward", "crash", "episode_index", "frame_index"):
+        np.testing.assert_array_equal(a[key], src[key], err_msg=key)
+        np.testing.assert_array_equal(b[key], src[key], err_msg=key)
+    np.testing.assert_array_equal(a["observation.camera"], src["observation.camera"])
+    assert b["observation.camera"].shape[1:] == (3, 6, 8)
+    assert [m["pilot"]["name"] for m in read_episode_meta(tmp_path / "small")] == ["replay"] * 3
+
+
+def test_replay_pilot_refuses_a_flight_that_departs(recorded, tmp_path):
+    source, _ = recorded
+    with pytest.raises(ValueError, match="seed must be a seed of an episode"):
+        record_to(_replay_config(tmp_path / "a", source), tmp_path / "a", [99])
+    # other dynamics (a 10 Hz step): the state departs at the second frame
+    with pytest.raises(ValueError, match="state departs from the recording"):
+        record_to(_replay_config(tmp_path / "b", source, fps=10), tmp_path / "b", [7])
+    # a shorter episode cap: the flight ends before the recording does
+    with pytest.raises(ValueError, match="ended after 10"):
+        record_to(_replay_config(tmp_path / "c", source, max_steps=10), tmp_path / "c", [7])
+    assert not any((tmp_path / d).exists() for d in "abc")

@@ -11,6 +11,8 @@ name        pilot
 ==========  ======================================================================
 ``profile`` a simulated pilot profile from ``guardian_policy.pilots`` (``profile=``)
 ``toy``     :class:`guardian_policy.data.toy.ToyPilot` (tests, benchmark)
+``replay``  :class:`guardian_policy.data.replay.ReplayPilot`: a dataset's flights again
+            (``root=``), to re-record them under another sensor
 ==========  ======================================================================
 
 Any other name (``expert``, ``noisy``, a profile name, ...) is passed to
@@ -85,7 +87,14 @@ def _toy(env: gym.Env, profile: str | None = None, **kwargs: Any) -> Pilot:
     return ToyPilot(**kwargs)
 
 
+def _replay(env: gym.Env, profile: str | None = None, **kwargs: Any) -> Pilot:
+    from guardian_policy.data.replay import ReplayPilot
+
+    return ReplayPilot(env, **kwargs)
+
+
 register_pilot("toy", _toy)
+register_pilot("replay", _replay)
 register_pilot("profile", _profile)
 
 

@@ -127,7 +127,10 @@ class Recorder:
     Args:
         cfg: the recording config (env keys, dataset task, augmentation, step cap).
         env: the env (Dict observation with ``cfg.env.image_key``).
-        pilot: ``reset(seed)``, ``act(obs, info) -> (A,)``, optional ``gaze(t)``.
+        pilot: ``reset(seed)``, ``act(obs, info) -> (A,)``, optional ``gaze(t)``; a dataset
+            replay (:class:`~guardian_policy.data.replay.ReplayPilot`) also has
+            ``replayed() -> (applied, perturbed)``, which then stands in for the perturber,
+            and ``check_complete()``, called when the flight ends.
         dataset: a ``LeRobotDataset`` made by ``create`` with :func:`make_features`.
         progress: called with an event dict after every saved episode.
     """
@@ -179,12 +182,16 @@ class Recorder:
         reset_pilot(pilot, seed)
         self.perturber.reset(seed)
         cap = self.cfg.max_steps
+        replayed = getattr(pilot, "replayed", None)
         step, ret, caught_total = 0, 0.0, int(info.get("waypoints_caught", 0))
         while True:
             if stop.requested:
                 return None
             label = np.asarray(pilot.act(obs, info), dtype=np.float32)
-            applied, perturbed = self.perturber(step, label, obs, info)
+            if replayed is not None:  # a dataset replay knows what was flown
+                applied, perturbed = replayed()
+            else:
+                applied, perturbed = self.perturber(step, label, obs, info)
             gaze = _gaze(pilot, step / self.fps)
             next_obs, reward, terminated, truncated, next_info = env.step(applied)
             caught_now = int(next_info.get("waypoints_caught", caught_total))
@@ -208,6 +215,8 @@ class Recorder:
             obs, info = next_obs, next_info
             if done:
                 break
+        if callable(getattr(pilot, "check_complete", None)):
+            pilot.check_complete()  # a replay that ends early has departed from its source
         ds.save_episode()
         index = ds.meta.total_episodes - 1
         record = {

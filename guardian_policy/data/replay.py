@@ -1,10 +1,13 @@
-"""Regenerate a recorded episode from its metadata and check it against the dataset.
+"""Regenerate recorded episodes: check them against the dataset, or record them again
+under another sensor.
 
 Each episode's ``meta/guardian_episodes.jsonl`` line holds the env id and kwargs and the
 reset seed; with the recorded ``action.applied`` the env flies the same flight again
 (envs are deterministic given seed and actions). :func:`replay_episode` does that and
 reports how far the regenerated observations are from the stored ones — a check that a
-dataset still matches the env code.
+dataset still matches the env code. :class:`ReplayPilot` (``pilot.name: replay``) flies
+the same flights through the recorder, so a dataset can be re-recorded with other sensor
+kwargs (a finer ray image) and the same labels.
 
     python -m guardian_policy.data.replay datasets/canyon_expert_small --episode 0
 """
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +80,110 @@ def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bo
         "max_state_error": state_err,
         "same_end": bool(same_end),
     }
+
+
+class ReplayPilot:
+    """Flies a recorded dataset's episodes again, so they can be re-recorded under another
+    sensor: ``guardian-policy record RECIPE --pilot.name=replay
+    "--pilot.kwargs={root: SRC}" --augment.enabled=false "--env.kwargs={..., NEW SENSOR}"``
+    with the source's seeds (``--seed``, ``--episodes``) and a new ``--dataset.root``.
+
+    The env's dynamics do not read its sensor, so with the recorded seed and applied
+    actions the flight is the same one; only the image changes. Each step's label
+    (``action``), applied action, ``perturbed`` flag and gaze are the recorded ones, so a
+    DAgger recording keeps its expert labels and its learner's actions. A recording with
+    state kicks (``augment.mode: state``) cannot be replayed this way: the kicks are not
+    actions, and the state check stops the first episode that has one.
+
+    Args:
+        env: the env (unused; the registry's factory signature).
+        root: the source dataset (a local LeRobot dataset recorded by this package, with
+            ``meta/guardian_episodes.jsonl``).
+        state_key: observation key of the state vector checked against the recording;
+            None skips the check.
+        state_tol: largest allowed difference between the flown and the recorded state.
+
+    Raises (from :meth:`reset` and :meth:`act`):
+        ValueError: a seed the source has no episode for, or a flight that departs from
+            the recording (the env code changed, or the new env kwargs change the
+            dynamics): the recorder then drops the episode, the dataset keeps the ones
+            before it.
+    """
+
+    def __init__(self, env: Any = None, *, root: str | Path, state_key: str | None = "state",
+                 state_tol: float = 1e-4) -> None:
+        from guardian_policy.data.loading import open_dataset, read_columns
+
+        del env
+        self.root = str(root)
+        meta = read_episode_meta(root)
+        if not meta:
+            raise ValueError(
+                f"root must be a dataset recorded by guardian_policy (with {root}/meta/"
+                "guardian_episodes.jsonl). Got one without it."
+            )
+        self._episode_of_seed = {int(m["seed"]): int(m["episode_index"]) for m in meta}
+        ds = open_dataset(root)
+        keys = [F.ACTION, F.ACTION_APPLIED, "perturbed", F.GAZE, "episode_index"]
+        self.state_key = state_key if F.STATE in ds.meta.features else None
+        if self.state_key is not None:
+            keys.append(F.STATE)
+        self._cols = read_columns(ds, keys)
+        self.fps = float(ds.fps)
+        self.state_tol = float(state_tol)
+        self._rows = np.empty(0, dtype=np.intp)
+        self._step = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start the source's episode of ``seed``."""
+        if seed is None or int(seed) not in self._episode_of_seed:
+            known = sorted(self._episode_of_seed)
+            raise ValueError(
+                f"seed must be a seed of an episode of {self.root} "
+                f"({known[0]}..{known[-1]}, {len(known)} episodes). Got {seed!r}."
+            )
+        self._episode = self._episode_of_seed[int(seed)]
+        self._rows = np.flatnonzero(self._cols["episode_index"] == self._episode)
+        self._step = -1
+
+    def act(self, observation: dict, info: dict) -> np.ndarray:
+        """The recorded label of the next frame, after checking the flight still matches."""
+        del info
+        self._step += 1
+        k = self._step
+        if k >= len(self._rows):
+            raise ValueError(
+                f"episode {self._episode} of {self.root} ends after {len(self._rows)} frames, "
+                "but the replayed flight goes on: it departs from the recording."
+            )
+        row = self._rows[k]
+        if self.state_key is not None:
+            err = float(np.abs(np.asarray(observation[self.state_key]) - self._cols[F.STATE][row]).max())
+            if not err <= self.state_tol:
+                raise ValueError(
+                    f"episode {self._episode} of {self.root}, frame {k}: the state departs from "
+                    f"the recording by {err:.3g} (> state_tol {self.state_tol:g}); the env code "
+                    "or its dynamics kwargs differ from the recording's."
+                )
+        return self._cols[F.ACTION][row].copy()
+
+    def replayed(self) -> tuple[np.ndarray, bool]:
+        """The recorded applied action and ``perturbed`` flag of the frame :meth:`act` gave."""
+        row = self._rows[self._step]
+        return self._cols[F.ACTION_APPLIED][row].copy(), bool(np.asarray(self._cols["perturbed"][row]).any())
+
+    def check_complete(self) -> None:
+        """Raise ValueError unless the flight just ended on the recording's last frame."""
+        if self._step != len(self._rows) - 1:
+            raise ValueError(
+                f"episode {self._episode} of {self.root} has {len(self._rows)} frames, but the "
+                f"replayed flight ended after {self._step + 1}: it departs from the recording."
+            )
+
+    def gaze(self, t: float) -> tuple[float, float, float, bool] | None:
+        """The recorded gaze of the current frame (``t`` is implied by the frame)."""
+        x, y, valid = (float(v) for v in self._cols[F.GAZE][self._rows[self._step]])
+        return (t, x, y, valid > 0.5)
 
 
 def main(argv: list[str] | None = None) -> dict:
