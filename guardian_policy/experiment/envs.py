@@ -130,7 +130,7 @@ class ExperimentEnv:
 CANYON = ExperimentEnv(
     env_id="guardian_policy/CanyonRun-v0", name="CanyonRun", image_key="raycast",
     default_control_rate=20.0, record_fields=canyon_record_fields,
-    reserved_seeds=((1000, 1087, "expert demonstration"), (1200, 1799, "DAgger"),
+    reserved_seeds=((1000, 1087, "expert demonstration"), (1200, 1899, "DAgger"),
                     (2000, 2049, "pilot demonstration"), (5000, 5099, "validation"),
                     (10_000, 19_999, "expert tuning"), (20_000, 20_999, "model identification")),
 )

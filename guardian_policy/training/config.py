@@ -11,7 +11,7 @@ seeds              used for
 0 .. 99            held-out test seeds (the model cards' figures, the paper experiments'
                    flights; ForestTarget's expert was evaluated on 0..19); never trained on
 1000 .. 1087       CanyonRun expert demonstrations (``recipes/record_canyon_expert.yaml``)
-1200 .. 1799       CanyonRun DAgger rounds 1 to 6 (``recipes/record_canyon_dagger.yaml``;
+1200 .. 1899       CanyonRun DAgger rounds 1 to 7 (``recipes/record_canyon_dagger.yaml``;
                    round r: 1200 + 100 (r - 1) ..)
 2000 .. 2049       CanyonRun pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
 3000 .. 3099       CanyonRun threshold tuning of the paper experiment (``recipes/experiment_canyon.yaml``)
