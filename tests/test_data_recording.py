@@ -273,4 +273,9 @@ def test_replay_pilot_refuses_a_flight_that_departs(recorded, tmp_path):
     # a shorter episode cap: the flight ends before the recording does
     with pytest.raises(ValueError, match="ended after 10"):
         record_to(_replay_config(tmp_path / "c", source, max_steps=10), tmp_path / "c", [7])
-    assert not any((tmp_path / d).exists() for d in "abc")
+    # the source's perturbations are replayed; new ones on top would mislabel the metadata
+    augmented = _replay_config(tmp_path / "d", source)
+    augmented.augment.enabled = True
+    with pytest.raises(ValueError, match="augment.enabled must be false with a dataset replay"):
+        record_to(augmented, tmp_path / "d", [7])
+    assert not any((tmp_path / d).exists() for d in "abcd")

@@ -147,6 +147,11 @@ class Recorder:
         self.progress = progress
         self.fps = dataset.fps
         space = env.action_space
+        if callable(getattr(pilot, "replayed", None)) and cfg.augment.enabled:
+            raise ValueError(
+                "augment.enabled must be false with a dataset replay (pilot.name=replay): the "
+                "source's own perturbations are replayed. Got true."
+            )
         self.perturber = Perturber(cfg.augment, space.low, space.high, env, image_key=cfg.env.image_key)
         self.image_key = cfg.env.image_key
         self.img_ft = F.image_feature_key(self.image_key)

@@ -129,7 +129,6 @@ class ReplayPilot:
         if self.state_key is not None:
             keys.append(F.STATE)
         self._cols = read_columns(ds, keys)
-        self.fps = float(ds.fps)
         self.state_tol = float(state_tol)
         self._rows = np.empty(0, dtype=np.intp)
         self._step = 0
