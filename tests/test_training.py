@@ -246,3 +246,22 @@ def test_ema_is_the_moving_average_of_the_training_weights_and_resumes(tmp_path:
                                    rtol=0, atol=1e-6)
     with pytest.raises(ValueError, match="ema_decay"):  # resuming an EMA run without its EMA
         train(parse_config([*common, f"--output_dir={resumed}", "--resume"]))
+
+
+def test_evaluation_flies_a_policy_on_its_own_env(tiny_run: Path) -> None:
+    """A run folder is flown on its recipe's validation env (here 15-step episodes), a
+    shipped policy on its held-out test's env, unless the command line names another."""
+    from guardian_policy.training.evaluation import main as evaluate_main
+    from guardian_policy.training.evaluation import policy_env
+
+    own = policy_env(str(tiny_run))
+    assert own == {"env_id": "guardian_policy/CanyonRun-v0", "env_kwargs": {"max_steps": 15},
+                   "reset_options": None}
+    shipped = json.loads((REPO / "guardian_policy/pretrained/canyon_cfc/training_summary.json")
+                         .read_text())["test_closed_loop"]["env"]
+    assert policy_env("canyon_cfc")["env_kwargs"] == shipped["env_kwargs"]
+    out = evaluate_main([str(tiny_run), "--episodes", "1", "--first-seed", "5000"])
+    assert out["env"]["env_kwargs"] == {"max_steps": 15} and out["mean_steps"] <= 15
+    out = evaluate_main([str(tiny_run), "--episodes", "1", "--first-seed", "5000",
+                         "--env-kwargs", '{"max_steps": 7}'])
+    assert out["env"]["env_kwargs"] == {"max_steps": 7} and out["mean_steps"] <= 7

@@ -26,6 +26,11 @@ direction in :data:`guardian_policy.training.config.METRICS` can pick the best c
 (``eval.metric``). The training loop uses validation seeds (see the seeds table of
 :mod:`guardian_policy.training.config`); the model card uses the held-out 0..99.
 
+A saved policy flies the env it was validated on (a run's ``eval.env_id`` and
+``eval.env_kwargs``) or, shipped, the one of its held-out test (:func:`policy_env`), unless
+``--env-id`` / ``--env-kwargs`` name another: a policy trained on another sensor is then not
+scored on images it never saw.
+
 Reset options: ``reset_options`` (a list of ``env.reset`` options dicts) gives episode
 ``i`` the entry ``i % len(reset_options)``, as the recorder's ``env.reset_options`` do:
 ForestTarget's validation cycles its 4 start points x 3 seasons.
@@ -246,15 +251,47 @@ def format_figures(out: Mapping[str, Any]) -> str:
     return ", ".join(parts)
 
 
+def policy_env(name_or_path: str) -> dict[str, Any] | None:
+    """The env a saved policy was last flown on: ``{"env_id", "env_kwargs", "reset_options"}``.
+
+    A training run or checkpoint: its recipe's closed-loop validation env (``eval.*`` of
+    ``train_config.yaml``); a shipped policy: the env of its held-out test
+    (``training_summary.json``). None if the folder records neither. The evaluation CLI
+    flies a policy on it unless told otherwise, so that a policy trained on a non-default
+    sensor (``ray_supersample``, ``fov_deg``) is not scored on images it never saw.
+    """
+    import yaml
+
+    from guardian_policy.policies.modeling_guardian import resolve_pretrained
+
+    folder = resolve_pretrained(name_or_path)
+    recipe = folder / "train_config.yaml"
+    if recipe.is_file():
+        ev = (yaml.safe_load(recipe.read_text()) or {}).get("eval") or {}
+        if "env_id" in ev:
+            return {"env_id": ev["env_id"], "env_kwargs": dict(ev.get("env_kwargs") or {}),
+                    "reset_options": ev.get("reset_options") or None}
+    summary = folder / "training_summary.json"
+    if summary.is_file():
+        env = (json.loads(summary.read_text()).get("test_closed_loop") or {}).get("env")
+        if env and "env_id" in env:
+            return {"env_id": env["env_id"], "env_kwargs": dict(env.get("env_kwargs") or {}),
+                    "reset_options": env.get("reset_options")}
+    return None
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """CLI: evaluate a shipped policy / folder, or ``expert``, on consecutive seeds."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("policy", help="shipped name, saved-policy folder, or 'expert'")
     ap.add_argument("--first-seed", type=int, default=0, help="first seed (0..99: held-out test)")
     ap.add_argument("--episodes", type=int, default=100, help="number of consecutive seeds")
-    ap.add_argument("--env-id", default="guardian_policy/CanyonRun-v0", help="gymnasium id")
+    ap.add_argument("--env-id", default=None,
+                    help="gymnasium id (default: the env the policy was validated or tested on, "
+                         "else guardian_policy/CanyonRun-v0)")
     ap.add_argument("--env-kwargs", type=json.loads, default=None,
-                    help='JSON keyword arguments of gymnasium.make (default: CanyonRun {"mode": "regular"})')
+                    help="JSON keyword arguments of gymnasium.make (default: the policy's own env's, "
+                         'else CanyonRun {"mode": "regular"})')
     ap.add_argument("--mode", default=None, help="CanyonRun mode (sets env-kwargs' mode)")
     ap.add_argument("--reset-options", type=json.loads, default=None,
                     help="JSON list of env.reset options, cycled over the episodes")
@@ -268,6 +305,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
+    own = (policy_env(args.policy) if args.policy != "expert" and args.env_id is None
+           and args.env_kwargs is None else None)
+    if own is not None:
+        args.env_id = own["env_id"]
+        args.env_kwargs = own["env_kwargs"]
+        if args.reset_options is None:
+            args.reset_options = own["reset_options"]
+        print(f"env: {args.env_id} {json.dumps(args.env_kwargs)} (the policy's own; "
+              "--env-id / --env-kwargs choose another)")
+    args.env_id = args.env_id or "guardian_policy/CanyonRun-v0"
     env_kwargs = dict(args.env_kwargs if args.env_kwargs is not None
                       else {"mode": "regular"} if args.env_id == "guardian_policy/CanyonRun-v0" else {})
     if args.mode is not None:
