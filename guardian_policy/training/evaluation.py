@@ -255,29 +255,29 @@ def policy_env(name_or_path: str) -> dict[str, Any] | None:
     """The env a saved policy was last flown on: ``{"env_id", "env_kwargs", "reset_options"}``.
 
     A training run or checkpoint: its recipe's closed-loop validation env (``eval.*`` of
-    ``train_config.yaml``); a shipped policy: the env of its held-out test
-    (``training_summary.json``). None if the folder records neither. The evaluation CLI
-    flies a policy on it unless told otherwise, so that a policy trained on a non-default
-    sensor (``ray_supersample``, ``fov_deg``) is not scored on images it never saw.
+    ``train_config.yaml``, parsed as the trainer parses it); a shipped policy: the env of its
+    held-out test (``training_summary.json``). None if the folder records neither. The
+    evaluation CLI flies a policy on it unless told otherwise, so that a policy trained on a
+    non-default sensor (``ray_supersample``, ``fov_deg``) is not scored on images it never saw.
     """
-    import yaml
-
     from guardian_policy.policies.modeling_guardian import resolve_pretrained
 
     folder = resolve_pretrained(name_or_path)
-    recipe = folder / "train_config.yaml"
+    recipe, summary = folder / "train_config.yaml", folder / "training_summary.json"
     if recipe.is_file():
-        ev = (yaml.safe_load(recipe.read_text()) or {}).get("eval") or {}
-        if "env_id" in ev:
-            return {"env_id": ev["env_id"], "env_kwargs": dict(ev.get("env_kwargs") or {}),
-                    "reset_options": ev.get("reset_options") or None}
-    summary = folder / "training_summary.json"
-    if summary.is_file():
+        from guardian_policy.training.train import parse_config
+
+        ev = parse_config([str(recipe)]).eval
+        env: Mapping[str, Any] | None = {"env_id": ev.env_id, "env_kwargs": ev.env_kwargs,
+                                         "reset_options": ev.reset_options}
+    elif summary.is_file():
         env = (json.loads(summary.read_text()).get("test_closed_loop") or {}).get("env")
-        if env and "env_id" in env:
-            return {"env_id": env["env_id"], "env_kwargs": dict(env.get("env_kwargs") or {}),
-                    "reset_options": env.get("reset_options")}
-    return None
+    else:
+        env = None
+    if not env or "env_id" not in env:
+        return None
+    return {"env_id": env["env_id"], "env_kwargs": dict(env.get("env_kwargs") or {}),
+            "reset_options": env.get("reset_options") or None}
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
