@@ -40,3 +40,58 @@ def test_other_overrides_and_the_rest_of_the_recipe_are_unchanged(tmp_path, monk
     with pytest.raises(RecipeError, match="record_canyon_expert.yaml"):
         parse_recipe(RecordConfig, [EXPERT, "--pilot.kwargs={}", "--episodes=many"])
     assert list(tmp_path.iterdir()) == []  # the trimmed copy of the recipe is gone, error or not
+
+
+def _seed_table() -> list[tuple[int, int, str]]:
+    """The rows ``first .. last  use`` of the seeds table in the training config's docstring."""
+    import re
+
+    import guardian_policy.training.config as training_config
+
+    rows = []
+    for line in training_config.__doc__.splitlines():
+        m = re.match(r"^(\d+) \.\. (\d+) +(\S.*)$", line)
+        if m:
+            rows.append((int(m[1]), int(m[2]), m[3]))
+    return rows
+
+
+def test_the_seeds_table_and_the_reserved_ranges_agree():
+    """Every range an experiment env reserves is a row of the documented table, named after
+    its env and use, and every row of an env's recordings, validation, tuning of its expert or
+    model identification is reserved (the experiment's own threshold tuning is not)."""
+    from guardian_policy.experiment.envs import ENVS
+
+    table = _seed_table()
+    assert len(table) >= 12
+    for env in ENVS.values():
+        reserved = {(first, last) for first, last, _ in env.reserved_seeds}
+        for first, last, use in env.reserved_seeds:
+            assert any(r[:2] == (first, last) and r[2].startswith(f"{env.name} {use}")
+                       for r in table), (env.name, first, last, use)
+        for first, last, text in table:
+            if text.startswith(env.name) and "threshold tuning" not in text:
+                assert (first, last) in reserved, (env.name, first, last, text)
+
+
+@pytest.mark.parametrize("recipe", sorted(p.name for p in (REPO / "recipes").glob("*.yaml")))
+def test_every_recipe_flies_seeds_of_its_reserved_use(recipe):
+    """A recording recipe's episodes lie in its env's demonstration (or DAgger) range and a
+    training recipe's validation flights in its env's validation range, so no recipe flies
+    the held-out seeds or another use's."""
+    from guardian_policy.experiment.envs import ENVS
+
+    raw = yaml.safe_load((REPO / "recipes" / recipe).read_text())
+    if "episodes" in raw and "seed" in raw and "env" in raw:  # a recording
+        env, first, n = ENVS[raw["env"]["id"]], raw["seed"], raw["episodes"]
+        augment = raw.get("augment") or {}
+        want = "DAgger" if augment.get("mode") == "policy" else (
+            "expert demonstration" if raw["pilot"]["name"] == "expert" else "pilot demonstration")
+    elif "eval" in raw and "steps" in raw:  # a training
+        env, first, n = ENVS[raw["eval"]["env_id"]], raw["eval"]["first_seed"], raw["eval"]["episodes"]
+        want = "validation"
+    else:
+        pytest.skip(f"{recipe} flies no recorded or validation seeds")
+    ranges = [(lo, hi) for lo, hi, use in env.reserved_seeds if use == want]
+    assert ranges and any(lo <= first and first + n - 1 <= hi for lo, hi in ranges), (
+        recipe, first, n, want)

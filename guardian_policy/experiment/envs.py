@@ -130,7 +130,7 @@ class ExperimentEnv:
 CANYON = ExperimentEnv(
     env_id="guardian_policy/CanyonRun-v0", name="CanyonRun", image_key="raycast",
     default_control_rate=20.0, record_fields=canyon_record_fields,
-    reserved_seeds=((1000, 1087, "expert demonstration"), (1200, 1899, "DAgger"),
+    reserved_seeds=((1000, 1087, "expert demonstration"), (1200, 1999, "DAgger"),
                     (2000, 2049, "pilot demonstration"), (5000, 5099, "validation"),
                     (10_000, 19_999, "expert tuning"), (20_000, 20_999, "model identification")),
 )
@@ -142,7 +142,8 @@ FOREST = ExperimentEnv(
     reset_options=forest_reset_options, ttc="obstacles",
     action_names=("forward", "right", "up", "yaw rate"), attention_analysis=False,
     video_image="rgb", video_scale=2,
-    reserved_seeds=((3000, 3095, "expert demonstration"), (5100, 5199, "validation"),
+    reserved_seeds=((3000, 3095, "expert demonstration"), (3200, 3247, "pilot demonstration"),
+                    (5100, 5199, "validation"),
                     (10_000, 29_999, "expert tuning"), (30_000, 30_099, "model identification")),
 )
 

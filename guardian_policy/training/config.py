@@ -10,25 +10,30 @@ seeds              used for
 =================  ==============================================================
 0 .. 99            held-out test seeds (the model cards' figures, the paper experiments'
                    flights; ForestTarget's expert was evaluated on 0..19); never trained on
-1000 .. 1087       CanyonRun expert demonstrations (``recipes/record_canyon_expert.yaml``)
-1200 .. 1899       CanyonRun DAgger rounds 1 to 7 (``recipes/record_canyon_dagger.yaml``;
-                   round r: 1200 + 100 (r - 1) ..)
-2000 .. 2049       CanyonRun pilot-profile demonstrations (``recipes/record_canyon_pilot.yaml``)
+1000 .. 1087       CanyonRun expert demonstration (``recipes/record_canyon_expert.yaml``)
+1200 .. 1999       CanyonRun DAgger (``recipes/record_canyon_dagger.yaml``; round r of the
+                   shipped pipeline: 1200 + 100 (r - 1) ..; 1900 .. the learner-only probes
+                   of hub_card.md)
+2000 .. 2049       CanyonRun pilot demonstration (``recipes/record_canyon_pilot.yaml``)
 3000 .. 3099       CanyonRun threshold tuning of the paper experiment (``recipes/experiment_canyon.yaml``)
-3000 .. 3095       ForestTarget expert demonstrations (``recipes/record_forest_expert.yaml``)
-3200 .. 3247       ForestTarget pilot-profile demonstrations (``recipes/record_forest_pilot.yaml``)
-5000 .. 5099       CanyonRun closed-loop validation during training (``eval.first_seed``)
-5100 .. 5199       ForestTarget closed-loop validation during training
+3000 .. 3095       ForestTarget expert demonstration (``recipes/record_forest_expert.yaml``)
+3200 .. 3247       ForestTarget pilot demonstration (``recipes/record_forest_pilot.yaml``)
+5000 .. 5099       CanyonRun validation during training (``eval.first_seed``)
+5100 .. 5199       ForestTarget validation during training
                    (``recipes/guardian_forest_cfc.yaml``; ``eval.reset_options`` cycles the
                    4 start points x 3 seasons over the episodes)
 6000 .. 6099       ForestTarget threshold tuning of the real-drone protocol in simulation
                    (``recipes/experiment_forest.yaml``)
->= 10000           the experts' own tuning seeds (both envs)
-20000 ..           CanyonRun flights identifying the QP's fixed-wing model
-                   (``python -m guardian_policy.coop.identify_fixed_wing``)
-30000 .. 30099     ForestTarget flights identifying the QP's quadrotor model
-                   (``python -m guardian_policy.coop.identify_quadrotor``)
+10000 .. 19999     CanyonRun expert tuning (the expert's gains were tuned here)
+10000 .. 29999     ForestTarget expert tuning
+20000 .. 20999     CanyonRun model identification: flights identifying the QP's fixed-wing
+                   model (``python -m guardian_policy.coop.identify_fixed_wing``)
+30000 .. 30099     ForestTarget model identification: flights identifying the QP's
+                   quadrotor model (``python -m guardian_policy.coop.identify_quadrotor``)
 =================  ==============================================================
+
+The experiment refuses evaluation or tuning seeds that meet a reserved range of its env
+(``guardian_policy.experiment.envs``, whose ranges a test checks against this table).
 """
 
 from __future__ import annotations
