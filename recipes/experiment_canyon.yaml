@@ -13,7 +13,7 @@
 #   guardian-policy experiment recipes/experiment_canyon.yaml --tune_only=true \
 #       --gating.d_f=null --gating.d_f_saliency=null --gating.ttc_threshold_s=null \
 #       --gating.blend_alpha=null --gating.random_mean_duration_s=null
-# --out=outputs/tune --workers=2 (592 s on this machine, session 6), which wrote
+# --out=outputs/tune --workers=2 (422 s on this machine, session 8), which wrote
 # recipes/experiment_canyon_tuning.json (objective: risk + 0.5 x guardian share, see
 # ExperimentConfig.tuning); the main run copies that table into results.json / results.md.
 env_id: guardian_policy/CanyonRun-v0
@@ -29,7 +29,7 @@ rounds: 50
 paper_rounds: 10
 gating:
   d_f: 0.4
-  d_f_saliency: 0.1
+  d_f_saliency: 0.05
   ttc_threshold_s: 3.5
   blend_alpha: 0.5
   random_rate: {novice_overloaded: 0.1790, novice: 0.1252, intermediate_busy: 0.1113, intermediate: 0.0495, proficient: 0.0409, veteran: 0.0195}
@@ -44,6 +44,8 @@ tuning:
   rounds: 5
   # session 5 chose values at both grids' edges (d_f 0.5, TTC 1.5 s): the grids reach past them
   d_f: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]
+  # session 6 chose d_f_saliency 0.1, the lowest value of d_f's grid it then shared: its own reaches lower
+  d_f_saliency: [0.025, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3]
   ttc_threshold_s: [1.0, 1.5, 2.5, 3.5, 5.0]
   blend_alpha: [0.25, 0.5, 0.75]
   intervention_cost: 0.5

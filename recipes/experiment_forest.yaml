@@ -65,7 +65,7 @@ paper_rounds: 8
 paper_first_seed: 0
 gating:
   d_f: 0.3
-  d_f_saliency: 0.2          # the canyon's; used only with attention_gated_saliency
+  d_f_saliency: 0.2          # not tuned here (the canyon's value when this was written); attention_gated_saliency only
   ttc_threshold_s: 1.5
   blend_alpha: 0.5
   random_rate: {}

@@ -225,7 +225,8 @@ def test_recipe_gating_is_its_tuning_tables_choice(recipe: str) -> None:
     assert g.random_rate.keys() == chosen["random_rate"].keys()
     for profile, rate in chosen["random_rate"].items():
         assert g.random_rate[profile] == pytest.approx(rate, abs=5e-5), profile
-    # every chosen value is one its grid flew
+    # every chosen value is one its grid flew, and the grids are the recipe's
     for grid in json.loads((REPO / cfg.tuning_table).read_text())["grids"].values():
         values = [row["value"] for row in grid["rows"]]
         assert grid["chosen"] in values
+        assert values == getattr(cfg.tuning, grid["parameter"]), grid["parameter"]

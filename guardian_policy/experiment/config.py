@@ -74,6 +74,9 @@ class TuningConfig:
     first_seed: int = 3000
     rounds: int = 5
     d_f: list[float] = field(default_factory=lambda: [0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7])
+    d_f_saliency: list[float] = field(default_factory=lambda: [0.025, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3])
+    """``f_R``'s switch: its saliency center stays nearer the guardian's than gaze does (both
+    networks look at the same features), so its grid reaches lower than ``d_f``'s."""
     ttc_threshold_s: list[float] = field(default_factory=lambda: [1.0, 1.5, 2.5, 3.5, 5.0])
     blend_alpha: list[float] = field(default_factory=lambda: [0.25, 0.5, 0.75])
     intervention_cost: float = 0.5

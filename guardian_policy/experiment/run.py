@@ -199,7 +199,7 @@ def tune(cfg: ExperimentConfig, out: Path) -> tuple[GatingConfig, dict]:
     grids = {"attention_gated_gaze": ("d_f", t.d_f), "risk_filter": ("ttc_threshold_s", t.ttc_threshold_s),
              "linear_blend": ("blend_alpha", t.blend_alpha)}
     if "attention_gated_saliency" in cfg.conditions:
-        grids["attention_gated_saliency"] = ("d_f_saliency", t.d_f)
+        grids["attention_gated_saliency"] = ("d_f_saliency", t.d_f_saliency)
     wanted = {c: v for c, v in grids.items()
               if getattr(g, v[0]) is None or (c == "attention_gated_gaze" and not _has_rates(cfg, g))}
     cells = []
