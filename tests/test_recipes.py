@@ -74,7 +74,17 @@ def test_the_seeds_table_and_the_reserved_ranges_agree():
                 assert (first, last) in reserved, (env.name, first, last, text)
 
 
-@pytest.mark.parametrize("recipe", sorted(p.name for p in (REPO / "recipes").glob("*.yaml")))
+def _flying_recipes() -> list[str]:
+    """The recording and training recipes (the experiment's check their own seeds at parse)."""
+    names = []
+    for path in sorted((REPO / "recipes").glob("*.yaml")):
+        raw = yaml.safe_load(path.read_text())
+        if {"episodes", "seed", "env"} <= raw.keys() or {"eval", "steps"} <= raw.keys():
+            names.append(path.name)
+    return names
+
+
+@pytest.mark.parametrize("recipe", _flying_recipes())
 def test_every_recipe_flies_seeds_of_its_reserved_use(recipe):
     """A recording recipe's episodes lie in its env's demonstration (or DAgger) range and a
     training recipe's validation flights in its env's validation range, so no recipe flies
@@ -91,7 +101,7 @@ def test_every_recipe_flies_seeds_of_its_reserved_use(recipe):
         env, first, n = ENVS[raw["eval"]["env_id"]], raw["eval"]["first_seed"], raw["eval"]["episodes"]
         want = "validation"
     else:
-        pytest.skip(f"{recipe} flies no recorded or validation seeds")
+        pytest.fail(f"{recipe} is neither a recording nor a training recipe")
     ranges = [(lo, hi) for lo, hi, use in env.reserved_seeds if use == want]
     assert ranges and any(lo <= first and first + n - 1 <= hi for lo, hi in ranges), (
         recipe, first, n, want)
