@@ -74,34 +74,35 @@ def test_the_seeds_table_and_the_reserved_ranges_agree():
                 assert (first, last) in reserved, (env.name, first, last, text)
 
 
-def _flying_recipes() -> list[str]:
-    """The recording and training recipes (the experiment's check their own seeds at parse)."""
-    names = []
+def _flying_recipes() -> list[tuple[str, str]]:
+    """(name, ``"recording"`` or ``"training"``) of the recipes that fly seeds of a reserved
+    use (the experiment's check their own seeds at parse)."""
+    kinds = []
     for path in sorted((REPO / "recipes").glob("*.yaml")):
         raw = yaml.safe_load(path.read_text())
-        if {"episodes", "seed", "env"} <= raw.keys() or {"eval", "steps"} <= raw.keys():
-            names.append(path.name)
-    return names
+        if {"episodes", "seed", "env"} <= raw.keys():
+            kinds.append((path.name, "recording"))
+        elif {"eval", "steps"} <= raw.keys():
+            kinds.append((path.name, "training"))
+    return kinds
 
 
-@pytest.mark.parametrize("recipe", _flying_recipes())
-def test_every_recipe_flies_seeds_of_its_reserved_use(recipe):
+@pytest.mark.parametrize(("recipe", "kind"), _flying_recipes())
+def test_every_recipe_flies_seeds_of_its_reserved_use(recipe, kind):
     """A recording recipe's episodes lie in its env's demonstration (or DAgger) range and a
     training recipe's validation flights in its env's validation range, so no recipe flies
     the held-out seeds or another use's."""
     from guardian_policy.experiment.envs import ENVS
 
     raw = yaml.safe_load((REPO / "recipes" / recipe).read_text())
-    if "episodes" in raw and "seed" in raw and "env" in raw:  # a recording
+    if kind == "recording":
         env, first, n = ENVS[raw["env"]["id"]], raw["seed"], raw["episodes"]
         augment = raw.get("augment") or {}
         want = "DAgger" if augment.get("mode") == "policy" else (
             "expert demonstration" if raw["pilot"]["name"] == "expert" else "pilot demonstration")
-    elif "eval" in raw and "steps" in raw:  # a training
+    else:
         env, first, n = ENVS[raw["eval"]["env_id"]], raw["eval"]["first_seed"], raw["eval"]["episodes"]
         want = "validation"
-    else:
-        pytest.fail(f"{recipe} is neither a recording nor a training recipe")
     ranges = [(lo, hi) for lo, hi, use in env.reserved_seeds if use == want]
     assert ranges and any(lo <= first and first + n - 1 <= hi for lo, hi in ranges), (
         recipe, first, n, want)
