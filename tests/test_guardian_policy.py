@@ -142,3 +142,27 @@ def test_missing_or_bad_state_vector_is_a_clear_error(vec, match):
         td["state"] = vec
     with pytest.raises((KeyError, ValueError), match=match):
         policy(td)
+
+
+def test_recurrent_state_under_its_own_key_flies_as_under_the_default():
+    torch.manual_seed(0)
+    policy = GuardianPolicy(GuardianConfig(hidden_size=8)).eval()
+    obs = torch.rand(3, 4, 3, 19, 33)
+
+    def fly(key):
+        out, td = [], TensorDict({}, [4])
+        for t in range(3):
+            td.set("observation", obs[t])
+            policy(td)
+            out.append(td["action"].clone())
+            td = td.select().set(key, td["next", key])
+        return torch.stack(out)
+
+    default = fly("recurrent_state")
+    policy.recurrent_state_key = ("pilot", "state")
+    assert policy.in_keys[1] == ("pilot", "state") and policy.out_keys[-1] == ("next", "pilot", "state")
+    assert torch.equal(fly(("pilot", "state")), default)
+    assert list(policy.make_tensordict_primer().primers.keys(True, True)) == [("pilot", "state")]
+    for bad in ("", "observation", ("a", 1)):
+        with pytest.raises(ValueError, match="recurrent_state_key"):
+            policy.recurrent_state_key = bad

@@ -173,7 +173,9 @@ def test_usable_as_a_torchrl_policy_in_a_rollout():
                              out_keys=["pilot_action"])
     gaze = TensorDictModule(lambda obs: torch.tensor([0.5, 0.5, 1.0]).expand(*obs.shape[:-3], 3),
                             in_keys=["raycast"], out_keys=["pilot_gaze"])
-    env = TransformedEnv(GymEnv("guardian_policy_test/DotEnv-v0"), Compose(InitTracker(), policy.make_tensordict_primer()))
+    from torchrl.modules.utils import get_primers_from_module
+
+    env = TransformedEnv(GymEnv("guardian_policy_test/DotEnv-v0"), Compose(InitTracker(), get_primers_from_module(policy)))
     rollout = env.rollout(6, TensorDictSequential(pilot, gaze, policy))
     assert rollout["action"].shape == (6, 2)
     assert rollout["intervention"].shape == (6,)
@@ -443,6 +445,10 @@ def test_recurrent_mode_needs_a_time_dimension_and_a_gate_without_observe():
 
 
 def test_one_primer_per_state_key_f_R_under_its_own():
+    """TorchRL's own collector of primers (every submodule's ``make_tensordict_primer``)
+    finds each state key exactly once."""
+    from torchrl.modules.utils import get_primers_from_module
+
     from guardian_policy.coop.gates import TimeToCollisionGate
 
     torch.manual_seed(0)
@@ -451,7 +457,7 @@ def test_one_primer_per_state_key_f_R_under_its_own():
     policy = SharedAutonomyPolicy(p.guardian, p.attention, p.switch, p.qp,
                                   gate=TimeToCollisionGate(2.0, 100.0, 100.0))
     specs = {}
-    for primer in policy.make_tensordict_primer():
+    for primer in get_primers_from_module(policy):
         for key, spec in primer.primers.items(True, True):
             assert key not in specs, f"{key} primed twice"
             specs[key] = spec

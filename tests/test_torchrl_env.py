@@ -11,7 +11,7 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from guardian_policy.envs import CANYON_RUN_ID, FOREST_TARGET_ID, torchrl_env
-from guardian_policy.envs.torchrl_adapter import CarriedStateCheck
+from guardian_policy.envs.torchrl_adapter import CarriedStateCheck, policy_primers
 from guardian_policy.pilots import NetworkPilot
 from guardian_policy.policies import GuardianPolicy
 
@@ -71,7 +71,7 @@ def test_rollout_flies_as_network_pilot_on_the_gym_envs_observations(canyon_cfc)
 
 def test_without_the_primer_a_step_fails_and_names_the_fix(canyon_cfc):
     env = torchrl_env(CANYON_RUN_ID, **SHORT)
-    with pytest.raises(ValueError, match=r"'next', 'recurrent_state'.*make_tensordict_primer"):
+    with pytest.raises(ValueError, match=r"'next', 'recurrent_state'.*get_primers_from_module"):
         _rollout(env, canyon_cfc, 3)
     # a primer appended afterwards counts (the check reads the specs of the whole env)
     env.append_transform(canyon_cfc.make_tensordict_primer())
@@ -101,3 +101,18 @@ def test_arguments_are_checked(canyon_cfc):
     env = torchrl_env(CANYON_RUN_ID, observation_key="pixels", state_key="instruments", **SHORT)
     assert {"pixels", "instruments"} <= set(env.observation_spec.keys())
     assert isinstance(env.transform[-1], CarriedStateCheck)
+
+
+def test_policy_primers_one_per_key_and_two_owners_of_a_key_refused():
+    from tensordict.nn import TensorDictSequential
+
+    from guardian_policy.policies import GuardianConfig
+
+    a, b = GuardianPolicy(GuardianConfig(hidden_size=8)), GuardianPolicy(GuardianConfig(hidden_size=12))
+    assert policy_primers(None) == [] and len(policy_primers(a)) == 1
+    with pytest.raises(ValueError, match="both prime 'recurrent_state'"):
+        policy_primers(TensorDictSequential(a, b))
+    b.recurrent_state_key = "other_state"
+    primers = policy_primers(TensorDictSequential(a, b))
+    sizes = {k: spec.shape[-1] for p in primers for k, spec in p.primers.items(True, True)}
+    assert sizes == {"recurrent_state": 8, "other_state": 12}

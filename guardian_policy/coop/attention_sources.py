@@ -22,7 +22,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
-from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY
+from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY, NestedKey
 
 PILOT_CENTER_KEY = "pilot_attention_center"
 PILOT_VALID_KEY = "pilot_attention_valid"
@@ -33,20 +33,21 @@ PILOT_STATE_KEY = "pilot_recurrent_state"
 PILOT_SALIENCY_KEY = "pilot_saliency"
 
 
-def restart_lost_state(tensordict: TensorDictBase) -> torch.Tensor | None:
-    """Replace non-finite rows of ``"recurrent_state"`` ``(*B, S)`` by the start state (zeros).
+def restart_lost_state(tensordict: TensorDictBase, key: NestedKey = STATE_KEY) -> torch.Tensor | None:
+    """Replace non-finite rows of the recurrent state ``(*B, S)`` under ``key`` by the start
+    state (zeros).
 
     A network whose state went NaN would refuse every later step; restarting it lets it
     recover if its weights are sound. Returns the ``(*B,)`` mask of the rows replaced, None
     where the tensordict holds no state. The caller treats those rows' outputs of this step
     as unusable.
     """
-    state = tensordict.get(STATE_KEY, None)
+    state = tensordict.get(key, None)
     if state is None or not state.is_floating_point():
         return None
     lost = ~torch.isfinite(state).flatten(len(tensordict.batch_size)).all(-1)
     if bool(lost.any()):
-        tensordict.set(STATE_KEY, torch.where(lost.unsqueeze(-1), torch.zeros_like(state), state))
+        tensordict.set(key, torch.where(lost.unsqueeze(-1), torch.zeros_like(state), state))
     return lost
 
 
@@ -104,6 +105,11 @@ class GazeAttention(TensorDictModuleBase):
 class SaliencyAttention(TensorDictModuleBase):
     """The pilot-imitation network's saliency center as the pilot's attention.
 
+    ``f_R`` carries its recurrent state under ``"pilot_recurrent_state"``, beside the
+    guardian's ``"recurrent_state"``: the constructor sets ``f_R.recurrent_state_key`` to it,
+    so ``f_R.make_tensordict_primer()`` (found by
+    ``torchrl.modules.utils.get_primers_from_module``) primes that key.
+
     Args:
         f_R: a :class:`GuardianPolicy` trained on one pilot's flights.
         observation_key: the image key it reads (default: its config's).
@@ -115,6 +121,7 @@ class SaliencyAttention(TensorDictModuleBase):
             raise TypeError(f"f_R must be a GuardianPolicy. Got {type(f_R).__name__}.")
         if not f_R.write_saliency:
             raise ValueError("f_R must compute its saliency (write_saliency=True): it is the pilot's attention.")
+        f_R.recurrent_state_key = PILOT_STATE_KEY
         self.f_R = f_R
         self.observation_key = observation_key or f_R.config.observation_key
         self.in_keys = [self.observation_key, PILOT_STATE_KEY, IS_INIT_KEY]
@@ -122,23 +129,16 @@ class SaliencyAttention(TensorDictModuleBase):
             self.in_keys.append(f_R.config.state_key)
         self.out_keys = [PILOT_CENTER_KEY, PILOT_VALID_KEY, PILOT_SALIENCY_KEY, ("next", PILOT_STATE_KEY)]
 
-    def make_tensordict_primer(self):
-        """Env-side spec of ``"pilot_recurrent_state"``."""
-        from guardian_policy.policies.recurrent import state_primer
-
-        return state_primer(self.f_R.state_size, PILOT_STATE_KEY)
-
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # f_R reads its own observation key; the rest of the tensordict stays unseen by it
         sub = TensorDict({self.f_R.config.observation_key: tensordict.get(self.observation_key)},
                          tensordict.batch_size)
-        pairs = [(PILOT_STATE_KEY, STATE_KEY), (IS_INIT_KEY, IS_INIT_KEY)]
-        if self.f_R.config.state_indices:
-            pairs.append((self.f_R.config.state_key, self.f_R.config.state_key))
-        for src, dst in pairs:
-            value = tensordict.get(src, None)
+        keys = [PILOT_STATE_KEY, IS_INIT_KEY, *([self.f_R.config.state_key] if self.f_R.config.state_indices else [])]
+        for key in keys:
+            value = tensordict.get(key, None)
             if value is not None:
-                sub.set(dst, value)
-        lost = restart_lost_state(sub)
+                sub.set(key, value)
+        lost = restart_lost_state(sub, PILOT_STATE_KEY)
         with torch.no_grad():
             self.f_R(sub)
         center = sub.get(CENTER_KEY)
@@ -148,5 +148,5 @@ class SaliencyAttention(TensorDictModuleBase):
         tensordict.set(PILOT_CENTER_KEY, center)
         tensordict.set(PILOT_VALID_KEY, valid)
         tensordict.set(PILOT_SALIENCY_KEY, sub.get(SALIENCY_KEY))
-        tensordict.set(("next", PILOT_STATE_KEY), sub.get(("next", STATE_KEY)))
+        tensordict.set(("next", PILOT_STATE_KEY), sub.get(("next", PILOT_STATE_KEY)))
         return tensordict

@@ -62,6 +62,29 @@ GATE_CARRY_PREFIX = "gate_"
 """A baseline gate's carry entry ``name`` travels under ``"gate_<name>"``."""
 
 
+class DecisionState(torch.nn.Module):
+    """The switch's and gate's per-flight states, ``(*B, 1)`` each, as one primer's owner.
+
+    It holds no parameters: it exists so that the decision states have a module whose
+    :meth:`make_tensordict_primer` names them, as the guardian's names its recurrent state.
+
+    Args:
+        specs: key -> dtype of each state.
+    """
+
+    def __init__(self, specs: dict[str, torch.dtype]) -> None:
+        super().__init__()
+        self.specs = dict(specs)
+
+    def make_tensordict_primer(self):
+        """A ``TensorDictPrimer`` of a ``(1,)`` zero for each key of :attr:`specs`."""
+        from torchrl.data import Unbounded
+        from torchrl.envs.transforms import TensorDictPrimer
+
+        return TensorDictPrimer({k: Unbounded(shape=(1,), dtype=d) for k, d in self.specs.items()},
+                                expand_specs=True)
+
+
 class SharedAutonomyPolicy(TensorDictModuleBase):
     """The paper's air-guardian as one TensorDict module.
 
@@ -103,7 +126,11 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
 
     The state keys (:attr:`carried_keys`) follow TorchRL's recurrent conventions: read from
     the input, written to ``("next", key)``, the start state (zeros) where missing or where
-    ``"is_init"`` is True, and built env-side by :meth:`make_tensordict_primer`. The module
+    ``"is_init"`` is True, and built env-side by the primers of the modules that own them,
+    one per key: the guardian's ``"recurrent_state"``, ``f_R``'s ``"pilot_recurrent_state"``
+    (with :class:`SaliencyAttention`) and :attr:`decision_state`'s switch and gate states;
+    ``torchrl.modules.utils.get_primers_from_module(policy)`` collects them (as
+    :func:`~guardian_policy.envs.torchrl_env` does). The module
     itself keeps no per-flight state, so any batch size works at any call and a collector
     (``SyncDataCollector``, ``ParallelEnv``) carries everything through ``step_mdp``.
 
@@ -172,7 +199,8 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         # (key, dtype) of each (*B, 1) decision state
         self._carry_specs = {**{k: SWITCH_CARRY_SPEC[n] for n, k in SWITCH_CARRY_KEYS.items()},
                              **{k: gate_spec[n] for n, k in self._gate_keys.items()}}
-        pilot_state = [PILOT_STATE_KEY] if hasattr(attention, "make_tensordict_primer") else []
+        self.decision_state = DecisionState(self._carry_specs)
+        pilot_state = [PILOT_STATE_KEY] if PILOT_STATE_KEY in attention.in_keys else []
         self.carried_keys: list[str] = [STATE_KEY, *pilot_state, *self._carry_specs]
         """Every state key the policy reads and writes to ``("next", key)``."""
         own = [cfg.observation_key, *([cfg.state_key] if cfg.state_indices else []), STATE_KEY, IS_INIT_KEY]
@@ -182,24 +210,6 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
                          FALLBACK_KEY, GUARDIAN_FALLBACK_KEY, REASON_KEY, QP_STATUS_KEY,
                          *guardian.out_keys[1:], *attention.out_keys,
                          *[("next", k) for k in self._carry_specs]]
-
-    def make_tensordict_primer(self):
-        """The env-side specs of every state key, one primer entry per key: the guardian's
-        ``"recurrent_state"``, ``f_R``'s ``"pilot_recurrent_state"`` (with
-        :class:`SaliencyAttention`), and the switch's and gate's ``(1,)`` states.
-
-        Use this rather than ``torchrl.modules.utils.get_primers_from_module``, which also
-        collects the nested networks' own primers (``f_R``'s under ``"recurrent_state"``).
-        """
-        from torchrl.data import Unbounded
-        from torchrl.envs.transforms import Compose, TensorDictPrimer
-
-        primers = [self.guardian.make_tensordict_primer()]
-        if hasattr(self.attention, "make_tensordict_primer"):
-            primers.append(self.attention.make_tensordict_primer())
-        primers.append(TensorDictPrimer({k: Unbounded(shape=(1,), dtype=d) for k, d in self._carry_specs.items()},
-                                        expand_specs=True))
-        return Compose(*primers)
 
     def carry_over(self, tensordict: TensorDictBase) -> TensorDict:
         """The next step's input from this step's output, as TorchRL's ``step_mdp`` makes it
@@ -257,7 +267,7 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
                 continue
             if v.numel() != n:
                 raise ValueError(f"{key} must have shape (*batch, 1), one entry a flight "
-                                 f"(make_tensordict_primer() builds it). Got shape {tuple(v.shape)}.")
+                                 f"(decision_state.make_tensordict_primer() builds it). Got shape {tuple(v.shape)}.")
             carry[name] = v.reshape(n).to(dtype)
         return carry if restart is None else restart_carry(carry, restart)
 

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
+import torch
 from tensordict.utils import unravel_key
 from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, Transform, TransformedEnv
 from torchrl.envs.libs.gym import GymEnv
@@ -71,7 +72,8 @@ class CarriedStateCheck(Transform):
                 f"tensordict holds {[('next', k) if isinstance(k, str) else ('next', *k) for k in dropped]}, "
                 f"which this env does not carry to the next step (no TensorDictPrimer for it): a "
                 f"recurrent policy would start from a zero state every step. Build the env with "
-                f"torchrl_env(env_id, policy=policy), or append policy.make_tensordict_primer(); "
+                f"torchrl_env(env_id, policy=policy), or append "
+                f"torchrl.modules.utils.get_primers_from_module(policy); "
                 f"check_carried_state=False turns this check off."
             )
         return next_tensordict
@@ -137,9 +139,9 @@ def torchrl_env(
       ``observation_key`` and the ``"state"`` vector ``state_key`` (GymEnv's own rename of
       ``"state"`` to ``"observation"`` undone first);
     - ``"is_init"`` marks each episode's first step;
-    - with ``policy``, its ``make_tensordict_primer()`` (if it has one) adds its zero
-      recurrent state at reset and carries the next one from step to step, and its
-      ``in_keys`` are checked against what the env provides.
+    - with ``policy``, the primers of :func:`policy_primers` add its zero states at reset
+      and carry the next ones from step to step, and its ``in_keys`` are checked against
+      what the env provides.
 
     Args:
         env_id: a gymnasium id (``guardian_policy/CanyonRun-v0``,
@@ -147,8 +149,8 @@ def torchrl_env(
             one ``(C, H, W)`` image and optionally a ``"state"`` vector.
 
     Keyword Args:
-        policy: the TensorDict module to be flown (duck-typed: ``make_tensordict_primer()``
-            and ``in_keys`` are used where present).
+        policy: the TensorDict module to be flown (duck-typed: the ``make_tensordict_primer()``
+            of it and its submodules, and its ``in_keys``, are used where present).
         transforms: more TorchRL transforms, appended after the primer.
         image_key: the Dict entry holding the image (None: the one entry shaped (C, H, W)).
         observation_key, state_key: the names given to the image and the state vector.
@@ -203,9 +205,7 @@ def torchrl_env(
     steps: list[Transform] = [RenameTransform([src], [dst], create_copy=False)
                               for src, dst in _renames([torchrl_name(k) for k in space.spaces], wanted)]
     steps.append(InitTracker())
-    primer = getattr(policy, "make_tensordict_primer", None)
-    if callable(primer):
-        steps.append(primer())
+    steps.extend(policy_primers(policy))
     steps.extend(transforms)
     if check_carried_state:
         steps.append(CarriedStateCheck())
@@ -213,6 +213,35 @@ def torchrl_env(
     if policy is not None:
         _check_policy_keys(env, policy)
     return env
+
+
+def policy_primers(policy: Any) -> list[Transform]:
+    """The ``TensorDictPrimer`` of each module of ``policy`` that owns state, one per key.
+
+    The modules are ``policy`` and its submodules with a ``make_tensordict_primer()`` (what
+    ``torchrl.modules.utils.get_primers_from_module`` collects); a policy that is not a
+    ``torch.nn.Module`` counts alone. None or no such module: ``[]``.
+
+    Raises:
+        ValueError: two modules prime the same key (they would overwrite each other's state;
+            give one of them its own key, e.g. ``GuardianPolicy.recurrent_state_key``).
+    """
+    if policy is None:
+        return []
+    owners = (list(policy.modules()) if isinstance(policy, torch.nn.Module) else [policy])
+    primers, seen = [], {}
+    for owner in owners:
+        make = getattr(owner, "make_tensordict_primer", None)
+        if not callable(make):
+            continue
+        primer = make()
+        for key in primer.primers.keys(True, True):
+            if key in seen:
+                raise ValueError(f"{type(seen[key]).__name__} and {type(owner).__name__} both prime "
+                                 f"{key!r}: two states under one key. Give one of them its own key.")
+            seen[key] = owner
+        primers.append(primer)
+    return primers
 
 
 def _check_policy_keys(env: EnvBase, policy: Any) -> None:
@@ -224,4 +253,4 @@ def _check_policy_keys(env: EnvBase, policy: Any) -> None:
     if missing:
         raise ValueError(f"policy reads {missing}, which the env does not provide: it has "
                          f"{sorted(map(str, provided))}. Set observation_key / state_key to the policy's "
-                         f"keys, or pass a policy with make_tensordict_primer() for its recurrent state.")
+                         f"keys; a recurrent state comes from the policy's primers (policy_primers).")

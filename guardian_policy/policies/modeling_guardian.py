@@ -31,6 +31,7 @@ from guardian_policy.policies.recurrent import (
     STATE_KEY,
     CfCCore,
     LSTMCore,
+    NestedKey,
     RecurrentCore,
     read_sequence,
     resolve_recurrent_mode,
@@ -95,6 +96,11 @@ class GuardianPolicy(TensorDictModuleBase):
     ``("next", "recurrent_state")`` (out)  (*B[, T], S)
     ====================================  =========================  ==========================
 
+    ``"recurrent_state"`` is the default of ``recurrent_state_key``: a second network in the
+    same tensordict (the pilot model ``f_R`` beside the guardian) carries its state under a
+    key of its own, and its :meth:`make_tensordict_primer` names that key, so
+    ``torchrl.modules.utils.get_primers_from_module`` finds one primer per key.
+
     ``T`` is present in recurrent mode (``torchrl.modules.set_recurrent_mode(True)``), as
     for :class:`torchrl.modules.LSTMModule`.
 
@@ -104,6 +110,8 @@ class GuardianPolicy(TensorDictModuleBase):
     Keyword Args:
         write_saliency: compute the saliency and center (turn off for training speed).
         default_recurrent_mode: mode outside a ``set_recurrent_mode`` context.
+        recurrent_state_key: where the recurrent state is read and written
+            (``("next", key)``); see :attr:`recurrent_state_key`.
 
     Examples:
         >>> import torch
@@ -121,6 +129,7 @@ class GuardianPolicy(TensorDictModuleBase):
         *,
         write_saliency: bool = True,
         default_recurrent_mode: bool | None = None,
+        recurrent_state_key: NestedKey = STATE_KEY,
     ) -> None:
         super().__init__()
         if not isinstance(config, GuardianConfig):
@@ -135,12 +144,28 @@ class GuardianPolicy(TensorDictModuleBase):
         )
         self.write_saliency = write_saliency
         self._recurrent_mode = default_recurrent_mode
-        self.in_keys = [config.observation_key, STATE_KEY, IS_INIT_KEY]
-        if config.state_indices:
-            self.in_keys.insert(1, config.state_key)
-        self.out_keys = [ACTION_KEY, SALIENCY_KEY, CENTER_KEY, ("next", STATE_KEY)]
+        self.recurrent_state_key = recurrent_state_key
 
     # --- TorchRL plumbing ---
+
+    @property
+    def recurrent_state_key(self) -> NestedKey:
+        """The key of the recurrent state (in) and of ``("next", key)`` (out); setting it
+        rewrites :attr:`in_keys` and :attr:`out_keys`."""
+        return self._state_key
+
+    @recurrent_state_key.setter
+    def recurrent_state_key(self, key: NestedKey) -> None:
+        if not (isinstance(key, str) and key) and not (isinstance(key, tuple) and key
+                                                       and all(isinstance(k, str) and k for k in key)):
+            raise ValueError(f"recurrent_state_key must be a non-empty string or tuple of strings. Got {key!r}.")
+        if key in (self.config.observation_key, self.config.state_key, IS_INIT_KEY, ACTION_KEY):
+            raise ValueError(f"recurrent_state_key must differ from the keys the policy reads and writes. Got {key!r}.")
+        self._state_key = key
+        self.in_keys = [self.config.observation_key, key, IS_INIT_KEY]
+        if self.config.state_indices:
+            self.in_keys.insert(1, self.config.state_key)
+        self.out_keys = [ACTION_KEY, SALIENCY_KEY, CENTER_KEY, ("next", key)]
 
     @property
     def recurrent_mode(self) -> bool:
@@ -151,8 +176,9 @@ class GuardianPolicy(TensorDictModuleBase):
         return self.core.state_size
 
     def make_tensordict_primer(self):
-        """The env-side spec of the zero recurrent state (a ``TensorDictPrimer``)."""
-        return state_primer(self.core.state_size)
+        """The env-side spec of the zero recurrent state under :attr:`recurrent_state_key`
+        (a ``TensorDictPrimer``)."""
+        return state_primer(self.core.state_size, self.recurrent_state_key)
 
     def initial_state(self, batch: int = 1) -> torch.Tensor:
         """Zero state (batch, S) on the policy's device."""
@@ -186,18 +212,19 @@ class GuardianPolicy(TensorDictModuleBase):
         return vec
 
     def _check_recurrent_state(self, tensordict: TensorDictBase) -> None:
-        state = tensordict.get(STATE_KEY, None)
+        key = self.recurrent_state_key
+        state = tensordict.get(key, None)
         if state is None:
             return
         batch = tuple(tensordict.batch_size)
         if not isinstance(state, torch.Tensor) or tuple(state.shape) != (*batch, self.state_size):
             got = tuple(state.shape) if isinstance(state, torch.Tensor) else type(state).__name__
             raise ValueError(
-                f"{STATE_KEY} must have shape (*batch, S) = {(*batch, self.state_size)}: this policy's "
+                f"{key} must have shape (*batch, S) = {(*batch, self.state_size)}: this policy's "
                 f"{self.config.head} keeps S={self.state_size} numbers per flight "
                 f"(make_tensordict_primer() builds it). Got {got}."
             )
-        check_tensor(STATE_KEY, state)
+        check_tensor(str(key), state)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Read the keys of the class table, write the action, saliency, center and next state.
@@ -212,6 +239,7 @@ class GuardianPolicy(TensorDictModuleBase):
             recurrent=self.recurrent_mode,
             feature_shape=self.config.image_shape,
             default_dt=self.config.dt,
+            state_key=self.recurrent_state_key,
         )
         self._check_observation(obs)
         dtype = self.action_head.weight.dtype
@@ -220,7 +248,7 @@ class GuardianPolicy(TensorDictModuleBase):
         proprio = self._read_state_vector(tensordict, obs.shape[:2])
         action, states, saliency = self.run(obs, state, is_init, dt, proprio)
         tensordict.set(ACTION_KEY, write_sequence(action, batch_shape))
-        tensordict.set(("next", STATE_KEY), write_sequence(states, batch_shape))
+        tensordict.set(("next", self.recurrent_state_key), write_sequence(states, batch_shape))
         if saliency is not None:
             center = weighted_center(saliency.flatten(0, 1))[0].view(*saliency.shape[:2], 2)
             tensordict.set(SALIENCY_KEY, write_sequence(saliency, batch_shape))
@@ -351,7 +379,8 @@ class GuardianPolicy(TensorDictModuleBase):
                 ``HF_HOME/hub``, as huggingface_hub resolves it).
             map_location: device of the weights.
             verify_weights: check ``weights_sha256``.
-            **kwargs: passed to the constructor (``write_saliency``, ``default_recurrent_mode``).
+            **kwargs: passed to the constructor (``write_saliency``, ``default_recurrent_mode``,
+                ``recurrent_state_key``).
 
         Raises:
             FileNotFoundError: no such shipped name or folder, or the Hub id at that revision

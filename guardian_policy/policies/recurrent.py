@@ -189,8 +189,10 @@ def read_sequence(
     feature_shape: Sequence[int | None],
     default_dt: float,
     check: bool = True,
+    state_key: NestedKey = STATE_KEY,
 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None, torch.Tensor, torch.Size]:
-    """Read ``key``, the state, ``is_init`` and ``dt`` from a tensordict as (B, T, ...) tensors.
+    """Read ``key``, the state (under ``state_key``), ``is_init`` and ``dt`` from a tensordict
+    as (B, T, ...) tensors.
 
     In sequential mode the tensordict's batch is ``(*batch,)`` and T = 1; in recurrent mode
     its last batch dimension is time. Missing ``is_init`` means no reset, missing state means
@@ -215,7 +217,7 @@ def read_sequence(
     n = lead.numel() // time
     x = x.reshape(n, time, *x.shape[len(batch_shape):])
 
-    state = tensordict.get(STATE_KEY, None)
+    state = tensordict.get(state_key, None)
     if state is not None:
         state = state.reshape(n, time, -1)[:, 0] if recurrent else state.reshape(n, -1)
     is_init = tensordict.get(IS_INIT_KEY, None)
