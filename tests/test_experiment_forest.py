@@ -16,13 +16,11 @@ from scipy.stats import fisher_exact, mannwhitneyu
 from test_experiment_run import assert_close_tree
 
 from guardian_policy.coop.gates import ObstacleTimeToCollisionGate, obstacle_time_to_collision
+from guardian_policy.envs.forest.spec import FOREST_SPEC
+from guardian_policy.envs.forest.world import SEASONS as FOREST_SEASONS
+from guardian_policy.envs.forest.world import evaluation_schedule as forest_reset_options
 from guardian_policy.experiment.config import ExperimentConfig
-from guardian_policy.experiment.envs import (
-    FOREST,
-    FOREST_SEASONS,
-    experiment_env,
-    forest_reset_options,
-)
+from guardian_policy.experiment.envs import experiment_env
 from guardian_policy.experiment.run import main as experiment_main
 from guardian_policy.experiment.summary import PAPER_FIELD
 from guardian_policy.policies import GuardianConfig, GuardianPolicy
@@ -141,7 +139,8 @@ def test_the_start_point_schedule_covers_the_four_starts_evenly(run):
         assert sorted(forest_reset_options(s)["start"] for s in range(first, first + 4)) == [0, 1, 2, 3]
         twelve = {tuple(forest_reset_options(s).values()) for s in range(first, first + 12)}
         assert twelve == {(k, season) for k in range(4) for season in FOREST_SEASONS}
-    assert experiment_env("guardian_policy/ForestTarget-v0") is FOREST
+    assert experiment_env("guardian_policy/ForestTarget-v0") is FOREST_SPEC
+    assert FOREST_SPEC.options_for(7) == forest_reset_options(7)
     # the flights flew the schedule, the same start and season in every condition and profile
     for r in _records(run):
         want = forest_reset_options(r["seed"])

@@ -242,7 +242,7 @@ def test_the_experiment_makes_only_registered_envs():
     from guardian_policy.experiment.runner import make_env
 
     cfg = ExperimentConfig()
-    cfg.env_id = "os:Env-v0"  # past the config's own check, as a user-registered ExperimentEnv could be
+    cfg.env_id = "os:Env-v0"  # past the config's own check, as a user-registered EnvSpec could be
     with pytest.raises(ValueError, match="names the module 'os'"):
         make_env(cfg)
 

@@ -52,6 +52,14 @@ def test_readme_torchrl_example_runs():
     assert ("next", "recurrent_state") in td.keys(True)
 
 
+def test_readme_own_env_example_registers_a_record(capsys):
+    from guardian_policy.envs import registered_envs
+
+    exec(compile(python_example("Your own env"), "README.md", "exec"), {})
+    assert capsys.readouterr().out.strip() == "Hover"
+    assert registered_envs()["my_lab/Hover-v0"].action_names == ("thrust", "yaw")
+
+
 def shell_commands(section: str) -> list[list[str]]:
     """The commands of the first bash block under ``## {section}``, continuation lines
     joined, ``export`` lines left out (the test sets its own environment)."""

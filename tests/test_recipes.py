@@ -60,11 +60,11 @@ def test_the_seeds_table_and_the_reserved_ranges_agree():
     """Every range an experiment env reserves is a row of the documented table, named after
     its env and use, and every row of an env's recordings, validation, tuning of its expert or
     model identification is reserved (the experiment's own threshold tuning is not)."""
-    from guardian_policy.experiment.envs import ENVS
+    from guardian_policy.envs import registered_envs
 
     table = _seed_table()
     assert len(table) >= 12
-    for env in ENVS.values():
+    for env in registered_envs().values():
         reserved = {(first, last) for first, last, _ in env.reserved_seeds}
         for first, last, use in env.reserved_seeds:
             assert any(r[:2] == (first, last) and r[2].startswith(f"{env.name} {use}")
@@ -92,16 +92,16 @@ def test_every_recipe_flies_seeds_of_its_reserved_use(recipe, kind):
     """A recording recipe's episodes lie in its env's demonstration (or DAgger) range and a
     training recipe's validation flights in its env's validation range, so no recipe flies
     the held-out seeds or another use's."""
-    from guardian_policy.experiment.envs import ENVS
+    from guardian_policy.envs import env_spec
 
     raw = yaml.safe_load((REPO / "recipes" / recipe).read_text())
     if kind == "recording":
-        env, first, n = ENVS[raw["env"]["id"]], raw["seed"], raw["episodes"]
+        env, first, n = env_spec(raw["env"]["id"]), raw["seed"], raw["episodes"]
         augment = raw.get("augment") or {}
         want = "DAgger" if augment.get("mode") == "policy" else (
             "expert demonstration" if raw["pilot"]["name"] == "expert" else "pilot demonstration")
     else:
-        env, first, n = ENVS[raw["eval"]["env_id"]], raw["eval"]["first_seed"], raw["eval"]["episodes"]
+        env, first, n = env_spec(raw["eval"]["env_id"]), raw["eval"]["first_seed"], raw["eval"]["episodes"]
         want = "validation"
     ranges = [(lo, hi) for lo, hi, use in env.reserved_seeds if use == want]
     assert ranges and any(lo <= first and first + n - 1 <= hi for lo, hi in ranges), (

@@ -19,7 +19,7 @@ The profiles describe the person, not the vehicle (:mod:`guardian_policy.pilots.
 so the same six fly either env, each around that env's expert. The env is made with its
 defaults (ForestTarget: 144x256, 10 Hz, 60 s, as in ``recipes/experiment_forest.yaml``);
 its start point and season are the ones the seed draws, not the experiment's schedule
-(:func:`guardian_policy.experiment.envs.forest_reset_options`).
+(:func:`guardian_policy.envs.forest.world.evaluation_schedule`).
 """
 
 from __future__ import annotations

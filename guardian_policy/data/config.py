@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from guardian_policy.data.augment import AugmentConfig
-from guardian_policy.data.features import DEFAULT_TASK
 from guardian_policy.data.video import DEFAULT_VCODEC
+from guardian_policy.envs.spec import find_env_spec
 
 
 @dataclass
@@ -26,8 +26,8 @@ class EnvConfig:
     state_names: list[str] | None = None
     """Names of the state entries (stored as LeRobot ``names``)."""
     action_names: list[str] | None = None
-    """Names of the action entries (LeRobot ``names``); null: ``features.ACTION_NAMES`` by
-    env id, else none."""
+    """Names of the action entries (LeRobot ``names``); null: the env's
+    ``EnvSpec.action_names`` (:mod:`guardian_policy.envs.spec`), else none."""
     reset_options: list[dict[str, Any]] | None = None
     """``options`` of ``env.reset``: the episode of seed ``s`` gets entry
     ``(s - seed) % len`` (a schedule, e.g. ForestTarget's start points and seasons); null:
@@ -56,8 +56,8 @@ class DatasetConfig:
     """Local folder of the dataset; must not exist (unless ``overwrite``)."""
     repo_id: str = "local/canyon_expert"
     """LeRobot repo id (a name only: nothing is pushed)."""
-    task: str = DEFAULT_TASK
-    """LeRobot task string of every frame."""
+    task: str | None = None
+    """LeRobot task string of every frame; null: the env's ``EnvSpec.task``, else the env id."""
     robot_type: str | None = None
     """LeRobot robot_type (e.g. the aircraft model)."""
     float_copy: bool = True
@@ -91,7 +91,20 @@ class RecordConfig:
     progress: bool = True
     """Show a progress bar (episodes, frames, crashes)."""
 
+    def fill_from_env_spec(self) -> None:
+        """Fill ``env.action_names`` and ``dataset.task`` left null from the env's registered
+        :class:`~guardian_policy.envs.EnvSpec` (a user's env registers its record when its
+        module is imported, so this runs again once the env is made)."""
+        spec = find_env_spec(self.env.id)
+        if spec is None:
+            return
+        if self.env.action_names is None:
+            self.env.action_names = list(spec.action_names)
+        if self.dataset.task is None and spec.task:
+            self.dataset.task = spec.task
+
     def __post_init__(self) -> None:
+        self.fill_from_env_spec()
         if self.episodes < 1:
             raise ValueError(f"episodes must be a positive integer. Got {self.episodes}.")
         if self.workers < 1:

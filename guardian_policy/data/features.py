@@ -42,7 +42,7 @@ resumed into such a dataset keeps its names.
 Gaze is in normalized image coordinates, origin top-left; ``valid = 0`` (and x = y = 0)
 where the pilot has no gaze. The image name follows the env's observation key
 (``raycast`` for CanyonRun, ``image`` for ForestTarget). Action names come from the
-recipe (``env.action_names``) or, by env id, from :data:`ACTION_NAMES`.
+recipe (``env.action_names``) or from the env's ``EnvSpec.action_names``.
 
 The image feature is an 8-bit PNG per frame (dtype ``image``) or, with ``video=True``, a
 frame of the episode's MP4 stream (dtype ``video``, lossy: see
@@ -83,12 +83,6 @@ LEGACY_FLOAT_PREFIX = "observation."
 REWARD = "next.reward"
 DONE = "next.done"
 FLAGS = ("crash", "waypoint_caught", "intervention", "perturbed")
-DEFAULT_TASK = "Fly down the canyon, catch the waypoints, avoid walls and obstacles."
-ACTION_NAMES: dict[str, tuple[str, ...]] = {
-    "guardian_policy/CanyonRun-v0": ("roll", "pitch"),
-    "guardian_policy/ForestTarget-v0": ("vx", "vy", "vz", "yaw_rate"),
-}
-"""env id -> names of its action entries (the envs' docstrings define them)."""
 
 
 def image_feature_key(name: str) -> str:

@@ -30,6 +30,7 @@ import numpy as np
 from guardian_policy.data import features as F
 from guardian_policy.data.durable import commit_episode, one_file_per_episode, repair_recording
 from guardian_policy.data.metadata import append_episode_meta, write_recording_meta
+from guardian_policy.envs.spec import find_env_spec
 
 
 class FlightRecorder:
@@ -43,7 +44,7 @@ class FlightRecorder:
     Keyword Args:
         pilot_name: stored in each episode's metadata.
         image_key, state_key: entries of the observation.
-        task: LeRobot task string.
+        task: LeRobot task string (None: the env's ``EnvSpec.task``, else its id).
         float_copy: store the lossless float32 image too.
         repo_id: LeRobot repo id (a name only).
     """
@@ -57,7 +58,7 @@ class FlightRecorder:
         pilot_name: str = "human",
         image_key: str = "raycast",
         state_key: str | None = "state",
-        task: str = F.DEFAULT_TASK,
+        task: str | None = None,
         float_copy: bool = True,
         repo_id: str | None = None,
     ) -> None:
@@ -70,7 +71,11 @@ class FlightRecorder:
             raise ValueError(f"fps must be a positive integer. Got {fps}.")
         datasets.disable_progress_bars()
         self.root = Path(root)
-        self.env, self.pilot_name, self.task = env, pilot_name, task
+        env_id = getattr(getattr(env, "spec", None), "id", None)
+        spec = find_env_spec(env_id)
+        self.env, self.pilot_name = env, pilot_name
+        self.task = task if task is not None else (spec.task if spec is not None and spec.task
+                                                   else env_id or type(env).__name__)
         self.image_key, self.state_key = image_key, state_key
         repo_id = repo_id or f"local/{self.root.name}"
         feats = F.make_features(

@@ -10,7 +10,6 @@ dataset. Signals that arrive while an episode is being saved wait for the save t
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import shutil
 import signal
@@ -96,12 +95,9 @@ class RecordSummary:
 
 
 def make_env(env_cfg: EnvConfig) -> gym.Env:
-    """``gymnasium.make(env_cfg.id, **env_cfg.kwargs)``; ``guardian_policy/...`` ids are
-    registered on demand (by name: the env layer sits above this one). An id may import only
-    a trusted module (:func:`~guardian_policy.utils.env_ids.check_env_id`): recipes and
-    dataset metadata are read from files."""
-    if env_cfg.id.startswith("guardian_policy/") and env_cfg.id not in gym.registry:
-        importlib.import_module("guardian_policy.envs")
+    """``gymnasium.make(env_cfg.id, **env_cfg.kwargs)``. An id may import only a trusted
+    module (:func:`~guardian_policy.utils.env_ids.check_env_id`): recipes and dataset
+    metadata are read from files."""
     check_env_id(env_cfg.id, name="env.id")
     try:
         return gym.make(env_cfg.id, **env_cfg.kwargs)
@@ -193,7 +189,7 @@ class Recorder:
             caught=caught,
             intervention=bool(info.get("intervention", False)),
             perturbed=perturbed,
-            task=self.cfg.dataset.task,
+            task=self.cfg.dataset.task or self.cfg.env.id.split(":", 1)[-1],
             legacy_names=self.legacy_names,
         )
 
@@ -314,6 +310,7 @@ def _build(cfg: RecordConfig) -> tuple[gym.Env, Any, dict, int]:
     """The env, the pilot, the LeRobot features and the fps ``cfg`` asks for (every check a
     recording makes before it writes anything); the caller closes the env."""
     env = make_env(cfg.env)
+    cfg.fill_from_env_spec()  # a user's module registered its record as gym.make imported it
     try:
         pilot = make_pilot(cfg.pilot.name, env, profile=cfg.pilot.profile, **cfg.pilot.kwargs)
         feats = F.make_features(
@@ -322,7 +319,7 @@ def _build(cfg: RecordConfig) -> tuple[gym.Env, Any, dict, int]:
             image_key=cfg.env.image_key,
             state_key=cfg.env.state_key,
             state_names=cfg.env.state_names,
-            action_names=cfg.env.action_names or F.ACTION_NAMES.get(cfg.env.id),
+            action_names=cfg.env.action_names,
             float_copy=cfg.dataset.float_copy,
             video=cfg.dataset.video,
         )

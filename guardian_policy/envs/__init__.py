@@ -8,6 +8,11 @@ trimesh, Embree) is imported until an env is made.
 | ``guardian_policy/CanyonRun-v0`` | :class:`guardian_policy.envs.canyon.canyon_run.CanyonRunEnv` |
 | ``guardian_policy/ForestTarget-v0`` | :class:`guardian_policy.envs.forest.forest_target.ForestTargetEnv` |
 
+Each env also registers an :class:`EnvSpec` (:mod:`guardian_policy.envs.spec`): what the
+package needs to know about it (image key, action names, expert, gaze targets, record
+fields, reserved seeds, time-to-collision source, QP model). A user's env registers its
+own the same way, with :func:`register_env`, and :func:`env_spec` looks any of them up.
+
 In TorchRL, :func:`torchrl_env` (:mod:`guardian_policy.envs.torchrl_adapter`, imported on
 first use) gives either env the keys a guardian reads, ``InitTracker`` and a policy's primer.
 :func:`canyon_vector_env` (or ``gymnasium.make_vec(CANYON_RUN_ID, n,
@@ -19,12 +24,16 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-CANYON_RUN_ID = "guardian_policy/CanyonRun-v0"
-FOREST_TARGET_ID = "guardian_policy/ForestTarget-v0"
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID, CANYON_SPEC
+from guardian_policy.envs.forest.spec import FOREST_SPEC, FOREST_TARGET_ID
+from guardian_policy.envs.spec import EnvSpec, env_spec, register_env, registered_envs
 
 
 def register_envs() -> None:
-    """Register the package's envs with gymnasium (safe to call more than once)."""
+    """Register the package's envs with gymnasium and their :class:`EnvSpec` records (safe to
+    call more than once)."""
+    register_env(CANYON_SPEC)
+    register_env(FOREST_SPEC)
     if CANYON_RUN_ID not in gym.registry:
         gym.register(
             id=CANYON_RUN_ID,
@@ -56,4 +65,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["CANYON_RUN_ID", "FOREST_TARGET_ID", "canyon_vector_env", "register_envs", "torchrl_env"]
+__all__ = ["CANYON_RUN_ID", "FOREST_TARGET_ID", "EnvSpec", "canyon_vector_env", "env_spec", "register_env",
+           "register_envs", "registered_envs", "torchrl_env"]

@@ -4,7 +4,8 @@ Episode records from the runner become ``results.json`` / ``results.md``
 (:func:`write_results`; schema in :mod:`guardian_policy.experiment.results`), partial runs
 are merged with :func:`merge_runs`, figures are drawn by the ``plot_*`` functions.
 
-- :mod:`~guardian_policy.experiment.envs`: what differs between envs (CanyonRun, ForestTarget).
+- :mod:`~guardian_policy.experiment.envs`: how the experiment reads an env's
+  :class:`~guardian_policy.envs.EnvSpec` (CanyonRun, ForestTarget, a user's env).
 - :mod:`~guardian_policy.experiment.stats`: bootstrap intervals, Fisher and Mann-Whitney tests,
   effect sizes.
 - :mod:`~guardian_policy.experiment.summary`: per-condition figures, the paper's numbers.
@@ -14,12 +15,7 @@ are merged with :func:`merge_runs`, figures are drawn by the ``plot_*`` function
 - :mod:`~guardian_policy.experiment.plots`: PNG figures.
 """
 
-from guardian_policy.experiment.envs import (
-    ENVS,
-    ExperimentEnv,
-    experiment_env,
-    forest_reset_options,
-)
+from guardian_policy.experiment.envs import PAPERS, experiment_env
 from guardian_policy.experiment.merge import merge_runs
 from guardian_policy.experiment.plots import (
     plot_conditions,
@@ -43,16 +39,14 @@ from guardian_policy.experiment.summary import (
 
 __all__ = [
     "CONDITIONS",
-    "ENVS",
     "FIELD_FIGURES",
     "PAPER",
+    "PAPERS",
     "PAPER_FIELD",
-    "ExperimentEnv",
     "bootstrap_ci",
     "build_results",
     "experiment_env",
     "fisher_exact_p",
-    "forest_reset_options",
     "mann_whitney_p",
     "markdown_report",
     "merge_runs",

@@ -140,11 +140,12 @@ def merge_runs(dirs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[st
 
 def env_summary_kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
     """``figures`` and ``paper`` of the run's env (by ``config["env_id"]``); none for an env
-    the experiment does not describe."""
-    from guardian_policy.experiment.envs import ENVS
+    with no registered :class:`~guardian_policy.envs.EnvSpec`."""
+    from guardian_policy.envs.spec import registered_envs
+    from guardian_policy.experiment.envs import paper_of
 
-    env = ENVS.get(str(config.get("env_id")))
-    return {"figures": env.figures, "paper": env.paper} if env is not None else {}
+    env = registered_envs().get(str(config.get("env_id")).split(":")[-1])
+    return {"figures": env.figures, "paper": paper_of(env)} if env is not None else {}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,7 +29,7 @@ key                        type              meaning
                                              ``gaze_presence_gating``)
 =========================  ================  =====================================================
 
-Env-specific keys (:mod:`guardian_policy.experiment.envs`) sit between ``duration_s`` and
+Env-specific keys (:class:`guardian_policy.envs.EnvSpec`) sit between ``duration_s`` and
 ``intervention_rate``: CanyonRun ``distance`` (m along the centerline), ``caught``,
 ``total``; ForestTarget the evaluation's :data:`~guardian_policy.pilots.flight.INFO_FIELDS`:
 ``success`` (bool, reached the chair), ``max_deviation`` (m, the paper's max(d)),
@@ -219,7 +219,7 @@ def write_results(out_dir: str | os.PathLike[str], records: Iterable[Mapping[str
         n_boot: bootstrap resamples of every interval.
         boot_seed: bootstrap seed.
         figures: :data:`~.summary.FIELD_FIGURES` to report (the env's, see
-            :mod:`guardian_policy.experiment.envs`); none for CanyonRun.
+            :class:`guardian_policy.envs.EnvSpec`); none for CanyonRun.
         paper: the paper's numbers (default :data:`~.summary.PAPER`).
 
     Returns:

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from guardian_policy.experiment.config import ExperimentConfig, GatingConfig
-from guardian_policy.experiment.envs import experiment_env
+from guardian_policy.experiment.envs import experiment_env, paper_of
 from guardian_policy.experiment.runner import NO_PROFILE, Cell, fly_cell
 from guardian_policy.utils.processes import die_with_parent
 from guardian_policy.utils.recipes import RecipeError, parse_recipe
@@ -282,8 +282,10 @@ def tune(cfg: ExperimentConfig, out: Path) -> tuple[GatingConfig, dict]:
              "linear_blend": ("blend_alpha", t.blend_alpha)}
     if "attention_gated_saliency" in cfg.conditions:
         grids["attention_gated_saliency"] = ("d_f_saliency", t.d_f_saliency)
-    wanted = {c: v for c, v in grids.items()
-              if getattr(g, v[0]) is None or (c == "attention_gated_gaze" and not _has_rates(cfg, g))}
+    # only the gates the run flies (random gating copies the gaze gate's rate)
+    run_here = {*cfg.conditions, *(["attention_gated_gaze"] if "random_gating" in cfg.conditions else [])}
+    wanted = {c: v for c, v in grids.items() if c in run_here
+              and (getattr(g, v[0]) is None or (c == "attention_gated_gaze" and not _has_rates(cfg, g)))}
     cells = []
     for condition, (name, values) in wanted.items():
         for v in values:
@@ -404,7 +406,7 @@ def run_experiment(cfg: ExperimentConfig, command: str | None = None) -> dict[st
     seeds = {"first": cfg.first_seed, "rounds": cfg.rounds, "values": cfg.seeds}
     extra["wall_s"] = time.perf_counter() - t0
     results = write_results(out, records, sweep_records, config, seeds, extra, figures=env.figures,
-                            paper=env.paper)
+                            paper=paper_of(env))
     if cfg.plots:
         write_plots(results, out, trace, gating, analysis, env.action_names)
     return results
@@ -424,7 +426,7 @@ def _recipe_tuning(cfg: ExperimentConfig, gating: GatingConfig) -> dict[str, Any
 def paper_protocol(records: list[dict], first_seed: int, rounds: int,
                    figures: tuple[str, ...] = ()) -> dict[str, Any]:
     """The paper's protocol inside the larger run: ``rounds`` seeds from ``first_seed``
-    (``figures``: the env's field figures, :attr:`ExperimentEnv.figures`)."""
+    (``figures``: the env's field figures, :attr:`EnvSpec.figures <guardian_policy.envs.EnvSpec>`)."""
     from guardian_policy.experiment.summary import summarize
 
     picked = [r for r in records if first_seed <= r["seed"] < first_seed + rounds]

@@ -29,7 +29,7 @@ the scene at all, and whether where they look differs from where the guardian do
 Each flight yields one episode record (see :mod:`guardian_policy.experiment.results`).
 What differs between envs (the image entry, reset options per seed, the record's env
 fields, the time to collision) comes from the env's
-:class:`~guardian_policy.experiment.envs.ExperimentEnv`.
+:class:`~guardian_policy.envs.EnvSpec`.
 """
 
 from __future__ import annotations
@@ -65,8 +65,9 @@ from guardian_policy.coop.shared_autonomy import (
     SharedAutonomyPolicy,
 )
 from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig
+from guardian_policy.envs.spec import EnvSpec
 from guardian_policy.experiment.config import ExperimentConfig
-from guardian_policy.experiment.envs import ExperimentEnv, experiment_env
+from guardian_policy.experiment.envs import experiment_env, record_fields
 from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
 from guardian_policy.policies.recurrent import IS_INIT_KEY
 
@@ -138,7 +139,7 @@ def make_env(cfg: ExperimentConfig, render: bool = False):
 
 def build_gate(cell: Cell, env: Any, dt: float, guardian_weight: float, ttc: str | None = "raycast") -> Any:
     """The baseline gate of ``cell.condition`` (None: the attention switch decides); ``ttc``
-    is the env's kind of time to collision (:attr:`ExperimentEnv.ttc`)."""
+    is the env's kind of time to collision (:attr:`EnvSpec.ttc <guardian_policy.envs.EnvSpec>`)."""
     c = cell.condition
     if c == "pilot_alone":
         return ConstantGate(0.0)
@@ -235,7 +236,7 @@ def _fly(cfg, cell, models, envs, on_step):
     dt = float(envs[0].unwrapped.dt)
     obs, eps = [], []
     for env, pilot, seed in zip(envs, pilots, cell.seeds, strict=True):
-        options = spec.reset_options(int(seed))
+        options = spec.options_for(int(seed))
         o, info = env.reset(seed=int(seed)) if options is None else env.reset(seed=int(seed), options=options)
         if pilot is not None:
             pilot.reset(int(seed))
@@ -346,7 +347,7 @@ def _video_step(td: TensorDict, i: int, image: np.ndarray, inter: float, env: An
     }
 
 
-def _record(cell: Cell, ep: _Episode, dt: float, spec: ExperimentEnv) -> dict:
+def _record(cell: Cell, ep: _Episode, dt: float, spec: EnvSpec) -> dict:
     info = ep.info
     crash = bool(info.get("crash", False))
     steps = max(ep.steps, 1)
@@ -362,7 +363,7 @@ def _record(cell: Cell, ep: _Episode, dt: float, spec: ExperimentEnv) -> dict:
         "crash_cause": str(info.get("crash_cause", "") or ""),
         "steps": ep.steps,
         "duration_s": ep.steps * dt,
-        **spec.record_fields(info),
+        **record_fields(spec, info),
         "intervention_rate": ep.taking / steps,
         "guardian_share": ep.share_sum / steps,
         "authority_kept": ep.dev_sum / ep.dev_steps if ep.dev_steps else math.nan,

@@ -98,7 +98,7 @@ FIELD_FIGURES: dict[str, str] = {
     "success_rate": "rate",
 }
 """Per-condition figures beyond the common ones, by kind, for envs that report them
-(:mod:`guardian_policy.experiment.envs`). Names and record keys are those of
+(:class:`guardian_policy.envs.EnvSpec`). Names and record keys are those of
 :data:`guardian_policy.training.evaluation.FIGURES`. A ``"mean"`` figure ``NAME`` gives
 ``NAME_mean``, ``NAME_std`` (ddof 1), ``NAME_ci`` (bootstrap) and the test ``p_NAME``
 (Mann-Whitney U); a ``"rate"`` figure gives ``NAME``, ``NAME_ci``, ``NAME_count`` and

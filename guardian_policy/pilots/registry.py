@@ -11,7 +11,7 @@ a profile of ``profiles.yaml``  :class:`SimulatedHumanPilot` around the expert
 ``sensor_limited``              :class:`SensorLimitedPilot`: the expert blind to obstacles
 ==============================  ===========================================================
 
-Each environment names its expert in :data:`EXPERTS` (by gymnasium id) and exposes its
+Each environment names its expert in its :class:`~guardian_policy.envs.EnvSpec` and exposes its
 control period ``dt`` (s) and the observation's ``fov_deg`` (horizontal, vertical) on its
 unwrapped instance, which the simulated pilots need. An expert class with a
 ``for_env(env, **kwargs)`` constructor is built by it (ForestExpert reads the env's
@@ -29,19 +29,14 @@ ahead). No further vehicle parameter was needed.
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Any
 
+from guardian_policy.envs.spec import env_spec, resolve
 from guardian_policy.pilots.base import Pilot
 from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, SensorLimitedPilot
 from guardian_policy.pilots.simulated_human import SimulatedHumanPilot, load_profiles
 
-#: gymnasium id -> "module:Class" of the environment's privileged expert
-EXPERTS: dict[str, str] = {
-    "guardian_policy/CanyonRun-v0": "guardian_policy.envs.canyon.expert:CanyonExpert",
-    "guardian_policy/ForestTarget-v0": "guardian_policy.envs.forest.expert:ForestExpert",
-}
 OBSTACLE_KEYS = ("obstacle_kind", "obstacle_position", "obstacle_distance", "obstacle_boxes")
 CLASSIC = ("expert", "noisy", "laggy", "noop", "sensor_limited")
 
@@ -57,13 +52,22 @@ def env_timing(env: Any) -> tuple[float, tuple[float, float]]:
 
 
 def make_expert(env: Any, **kwargs: Any) -> Pilot:
-    """The privileged expert of ``env`` (looked up by its gymnasium id)."""
-    spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
-    env_id = getattr(spec, "id", None)
-    if env_id not in EXPERTS:
-        raise ValueError(f"env must be one of {sorted(EXPERTS)} to have an expert. Got {env_id!r}.")
-    module, cls = EXPERTS[env_id].split(":")
-    expert_cls = getattr(importlib.import_module(module), cls)
+    """The privileged expert of ``env``: its :class:`~guardian_policy.envs.EnvSpec`'s
+    ``expert`` (looked up by the env's gymnasium id).
+
+    Raises:
+        ValueError: the env has no gymnasium id, no registered record, or its record names
+            no expert.
+    """
+    gym_spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
+    env_id = getattr(gym_spec, "id", None)
+    if not isinstance(env_id, str):
+        raise ValueError(f"env must be made by gymnasium.make (its spec names its id) to have an expert. "
+                         f"Got {type(env).__name__} without an id.")
+    spec = env_spec(env_id)
+    if spec.expert is None:
+        raise ValueError(f"{spec.name} ({env_id}) has no expert: its EnvSpec.expert is None.")
+    expert_cls = resolve(spec.expert)
     if hasattr(expert_cls, "for_env"):  # experts that read the env's action scaling
         return expert_cls.for_env(env, **kwargs)
     dt, _ = env_timing(env)

@@ -1,6 +1,6 @@
 """The training config: draccus dataclasses that YAML recipes and ``--a.b=value`` fill.
 
-``guardian-policy train recipes/guardian_canyon_cfc.yaml --optim.lr=1e-3 --steps=500``
+``guardian-policy train recipes/guardian_forest_cfc.yaml --optim.lr=1e-3 --steps=500``
 
 Seeds used by training and evaluation (all disjoint within an env; the two envs' worlds
 differ, so CanyonRun 3000..3099 and ForestTarget 3000..3095 do not meet):
@@ -33,7 +33,8 @@ seeds              used for
 =================  ==============================================================
 
 The experiment refuses evaluation or tuning seeds that meet a reserved range of its env
-(``guardian_policy.experiment.envs``, whose ranges a test checks against this table).
+(``EnvSpec.reserved_seeds``, :mod:`guardian_policy.envs.spec`, whose ranges a test checks
+against this table).
 """
 
 from __future__ import annotations

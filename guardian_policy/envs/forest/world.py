@@ -34,6 +34,19 @@ N_STARTS = 4
 START_BEARINGS_DEG = (0.0, 90.0, 180.0, 270.0)  # start k lies at this bearing from the chair
 
 
+def evaluation_schedule(seed: int) -> dict[str, int | str]:
+    """The start point and season that evaluations fly from world ``seed`` (``env.reset``
+    options): the paper's four start points.
+
+    ``start = seed % 4`` and ``season = SEASONS[(seed + seed // 4) % 3]``: any 4
+    consecutive seeds fly the four start points once each, and any 12 consecutive seeds
+    fly each (start, season) pair once. The paper's 8 flights per condition (seeds 0..7)
+    fly every start twice, in spring/autumn/winter 3/2/3 times.
+    """
+    s = int(seed)
+    return {"start": s % N_STARTS, "season": SEASONS[(s + s // N_STARTS) % len(SEASONS)]}
+
+
 @dataclass(frozen=True)
 class Palette:
     """Base colours (linear RGB in [0, 1]) and lighting of one season."""
