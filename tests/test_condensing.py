@@ -54,7 +54,7 @@ def test_bad_arguments_and_hooks():
 def test_identified_fixed_wing_model_predicts_a_fresh_flight():
     """The shipped model against JSBSim on a flight it was not fitted on."""
     from guardian_policy.coop import CooperativeQP
-    from guardian_policy.coop.identify_fixed_wing import FIRST_SEED, log_transitions, validate
+    from guardian_policy.sysid.fixed_wing import FIRST_SEED, log_transitions, validate
 
     model = fixed_wing_model(0.05)
     assert model.A.shape == (4, 4) and model.B.shape == (4, 2) and model.C.shape == (2, 4)

@@ -7,8 +7,10 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from guardian_policy.coop import CooperativeQP, batch_qp, double_integrator, qp_core, simulate
+from guardian_policy.coop import CooperativeQP, double_integrator, simulate
 from guardian_policy.coop.qp_layer import PATH_NAMES
+from guardian_policy.coop.solver import batch as batch_qp
+from guardian_policy.coop.solver import core as qp_core
 
 H, M, DT = 6, 2, 0.1
 MODEL = double_integrator(DT, 2)
@@ -471,7 +473,7 @@ def test_kkt_factor_against_dense_kkt_and_reuse():
     set, block-diagonal and dense Hessians, shared and per-element G; the adjoint on the
     forward's factorization equals a fresh one; ADMM's shared-inverse path gives the same
     active-set guess as the per-element one."""
-    from guardian_policy.coop import active_set as aset
+    from guardian_policy.coop.solver import active_set as aset
 
     rng = np.random.default_rng(11)
     Bsz, nb, k, r = 16, 5, 2, 8

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from guardian_policy.coop import CooperativeQP, quadrotor_velocity_model, simulate
-from guardian_policy.coop.identify_quadrotor import (
+from guardian_policy.sysid.quadrotor import (
     FIRST_SEED,
     INTEGRATORS,
     STATE_NAMES,

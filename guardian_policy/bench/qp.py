@@ -40,7 +40,7 @@ import torch  # noqa: E402
 
 from guardian_policy.bench.timing import format_table, time_calls  # noqa: E402
 from guardian_policy.coop import CooperativeQP, double_integrator  # noqa: E402
-from guardian_policy.coop.qp_core import PATH_NAMES  # noqa: E402
+from guardian_policy.coop.solver.core import PATH_NAMES  # noqa: E402
 
 H, M, N = 10, 2, 4
 Y_BOUND = 0.3

@@ -60,7 +60,7 @@ from guardian_policy.coop.attention_sources import (
     GazeAttention,
     SaliencyAttention,
 )
-from guardian_policy.coop.qp_layer import CooperativeQP
+from guardian_policy.coop.qp_layer import CooperativeQP, default_qp
 from guardian_policy.coop.shared_autonomy import (
     DISTANCE_KEY,
     FALLBACK_KEY,
@@ -76,17 +76,6 @@ from guardian_policy.coop.shared_autonomy import (
 from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig, SwitchReason
 from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
 from guardian_policy.policies.recurrent import IS_INIT_KEY
-
-
-def default_qp(action_space: gym.spaces.Box, horizon: int = 10, guardian_weight: float = 50.0
-               ) -> CooperativeQP:
-    """A model-free cooperative QP on the action box: with ``I = 1`` the guardian's weight
-    50x the pilot's gives it about 98% of the authority, as the paper's "fully regulated by
-    u_G" intervention."""
-    m = int(action_space.shape[0])
-    return CooperativeQP(horizon, Q_h=torch.ones(m), Q_G=guardian_weight * torch.ones(m),
-                         u_min=torch.as_tensor(action_space.low, dtype=torch.float32),
-                         u_max=torch.as_tensor(action_space.high, dtype=torch.float32))
 
 
 class SharedAutonomyWrapper(gym.Wrapper):

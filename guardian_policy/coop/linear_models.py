@@ -12,12 +12,12 @@ constructor             state / input / output                 source
 ======================  =====================================  ===========================
 
 ``fixed_wing_model`` (CanyonRun, JSBSim): roll/pitch stick to bank, roll rate, height and
-climb rate, identified by :mod:`~guardian_policy.coop.identify_fixed_wing`.
+climb rate, identified by :mod:`~guardian_policy.sysid.fixed_wing`.
 ``quadrotor_velocity_model`` (ForestTarget, RotorPy Hummingbird): the env's four velocity
 and yaw-rate commands to position offsets, height, velocities, yaw offset and tilt in the
 heading frame frozen at the QP step, identified by
-:mod:`~guardian_policy.coop.identify_quadrotor`. Both with the procedure below (shared
-parts in :mod:`~guardian_policy.coop.identification`); their JSON files in
+:mod:`~guardian_policy.sysid.quadrotor`. Both with the procedure below (shared
+parts in :mod:`~guardian_policy.sysid.identification`); their JSON files in
 ``guardian_policy/coop/models/`` record the command, the seeds and the held-out errors, and
 :func:`load_identified_model` reads them.
 
@@ -38,12 +38,18 @@ Identification procedure:
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
 from guardian_policy.utils.checks import check_range, check_tensor
+
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+"""The identified models shipped with the package (``<name>.json``, written by
+:mod:`guardian_policy.sysid`)."""
 
 
 @dataclass(frozen=True)
@@ -176,10 +182,7 @@ def load_identified_model(name: str, dt: float) -> LinearModel:
         ValueError: ``dt`` differs from the control period it was identified at (the JSON's
             ``"command"`` says how to identify another).
     """
-    import json
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent / "models" / f"{name}.json"
+    path = MODELS_DIR / f"{name}.json"
     data = json.loads(path.read_text())
     if abs(float(dt) - float(data["dt"])) > 1e-9:
         raise ValueError(f"dt must be {data['dt']} s, the period the model was identified at. "
@@ -191,7 +194,7 @@ def load_identified_model(name: str, dt: float) -> LinearModel:
 def fixed_wing_model(dt: float = 0.05) -> LinearModel:
     """Fixed-wing stick (roll, pitch) to (bank, roll rate, height, climb rate), CanyonRun F-16.
 
-    Identified from JSBSim flights by :mod:`~guardian_policy.coop.identify_fixed_wing`
+    Identified from JSBSim flights by :mod:`~guardian_policy.sysid.fixed_wing`
     (its JSON, ``guardian_policy/coop/models/fixed_wing_f16.json``, records the seeds and the
     held-out prediction errors). ``C`` picks ``y = (bank, height)``, the outputs the QP keeps
     inside the canyon's safe set.
@@ -207,7 +210,7 @@ def quadrotor_velocity_model(dt: float = 0.1) -> LinearModel:
 
     Identified from ForestTarget-v0 flights (default ``control_rate=10`` Hz, so ``dt =
     0.1`` s) under random piecewise-constant commands by
-    :mod:`~guardian_policy.coop.identify_quadrotor`; its JSON,
+    :mod:`~guardian_policy.sysid.quadrotor`; its JSON,
     ``guardian_policy/coop/models/quadrotor_hummingbird.json``, records the command, the
     seeds and the held-out figures (one-step R^2 >= 0.98 for offsets, height, velocities
     and yaw; open-loop RMSE over 1 s: 0.06 m forward and right, 0.05 m height, 0.2 m/s
@@ -229,7 +232,7 @@ def quadrotor_velocity_model(dt: float = 0.1) -> LinearModel:
     yaw rate (right positive), scaled by the env's default ``max_speed`` (3, 1.5, 1.5 m/s)
     and ``max_yaw_rate_deg`` (60). Output ``y = C x`` (p = 3): forward offset, right offset,
     height, the quantities the forest's safety set bounds (trees, ground, ceiling).
-    ``identify_quadrotor.quadrotor_state(observation)`` builds ``x0``.
+    ``guardian_policy.sysid.quadrotor.quadrotor_state(observation)`` builds ``x0``.
 
     The commands are velocities in the heading frame of the moment, which turns with the
     yaw: the model's frozen frame ignores that rotation (its 1 s error includes it).

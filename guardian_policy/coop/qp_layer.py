@@ -6,12 +6,12 @@ Paper, "Cooperative network" (with the state eliminated, see ``condensing``)::
     s.t.   u_min <= u_i <= u_max                     (hard)
            y_min <= y_{i+1} <= y_max,  Y = Phi x_0 + Gamma U   (the safety set S)
 
-What is solved how (per batch element; ``QPStatus.path`` says which, codes in ``qp_core``):
+What is solved how (per batch element; ``QPStatus.path`` says which, codes in ``solver.core``):
 
 - no model and diagonal weights: the exact closed form (the QP separates per input), for
   any batch size;
 - B = 1 without gradients (the control loop): ProxQP on the hard problem, one persistent
-  ``proxqp.dense.QP`` updated in place (``fast_qp``), through a lean step that skips the
+  ``proxqp.dense.QP`` updated in place (``solver.fast``), through a lean step that skips the
   batch bookkeeping (``CooperativeQP._step``);
 - batches, and anything that needs gradients: a batched, ADMM-seeded active-set step in
   numpy whose answer is kept only where it passes a KKT certificate (then it is the exact
@@ -32,20 +32,19 @@ What is solved how (per batch element; ``QPStatus.path`` says which, codes in ``
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import proxsuite
 import torch
 from torch import nn
 
-from guardian_policy.coop import qp_args
-from guardian_policy.coop.active_set import block_entries
-from guardian_policy.coop.batch_qp import ProxQPSettings
-from guardian_policy.coop.condensing import prediction_matrices
-from guardian_policy.coop.fast_qp import NumpyProblem, PersistentProxQP
 from guardian_policy.coop.linear_models import LinearModel
-from guardian_policy.coop.qp_core import (
+from guardian_policy.coop.solver import args as qp_args
+from guardian_policy.coop.solver.active_set import block_entries
+from guardian_policy.coop.solver.batch import ProxQPSettings
+from guardian_policy.coop.solver.condensing import prediction_matrices
+from guardian_policy.coop.solver.core import (
     PATH_FALLBACK,
     PATH_NAMES,
     PATH_PROXQP,
@@ -54,6 +53,7 @@ from guardian_policy.coop.qp_core import (
     QPSolutionFn,
     solve_core,
 )
+from guardian_policy.coop.solver.fast import NumpyProblem, PersistentProxQP
 from guardian_policy.utils.checks import check_range, check_tensor
 
 __all__ = ["PATH_NAMES", "CooperativeQP", "QPResult", "QPStatus"]
@@ -495,3 +495,20 @@ def _step_array(t: object, shapes: tuple[tuple[int, ...], ...]) -> np.ndarray | 
     if t.dtype != torch.float64 or not t.is_cpu:
         t = t.to(device="cpu", dtype=torch.float64)
     return t.numpy()
+
+
+def default_qp(action_space: Any, horizon: int = 10, guardian_weight: float = 50.0) -> CooperativeQP:
+    """A model-free cooperative QP on the action box: with ``I = 1`` the guardian's weight
+    50x the pilot's gives it about 98% of the authority, as the paper's "fully regulated by
+    u_G" intervention.
+
+    Args:
+        action_space: the env's ``gymnasium.spaces.Box`` (its ``shape`` ``(m,)``, ``low`` and
+            ``high``).
+        horizon: the QP's horizon ``H_p``.
+        guardian_weight: ``Q_G / Q_h`` per action entry.
+    """
+    m = int(action_space.shape[0])
+    return CooperativeQP(horizon, Q_h=torch.ones(m), Q_G=guardian_weight * torch.ones(m),
+                         u_min=torch.as_tensor(action_space.low, dtype=torch.float32),
+                         u_max=torch.as_tensor(action_space.high, dtype=torch.float32))

@@ -55,7 +55,7 @@ from guardian_policy.coop.gates import (
     TimeToCollisionGate,
     blend_to_intervention,
 )
-from guardian_policy.coop.gym_wrapper import default_qp
+from guardian_policy.coop.qp_layer import default_qp
 from guardian_policy.coop.shared_autonomy import (
     DISTANCE_KEY,
     FALLBACK_KEY,

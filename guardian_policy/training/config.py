@@ -27,9 +27,9 @@ seeds              used for
 10000 .. 19999     CanyonRun expert tuning (the expert's gains were tuned here)
 10000 .. 29999     ForestTarget expert tuning
 20000 .. 20999     CanyonRun model identification: flights identifying the QP's fixed-wing
-                   model (``python -m guardian_policy.coop.identify_fixed_wing``)
+                   model (``python -m guardian_policy.sysid.fixed_wing``)
 30000 .. 30099     ForestTarget model identification: flights identifying the QP's
-                   quadrotor model (``python -m guardian_policy.coop.identify_quadrotor``)
+                   quadrotor model (``python -m guardian_policy.sysid.quadrotor``)
 =================  ==============================================================
 
 The experiment refuses evaluation or tuning seeds that meet a reserved range of its env

@@ -8,7 +8,7 @@ Problem form (one per batch element)::
 ``solve_in_parallel`` (one OpenMP pool, no Python loop around the solves; only the
 per-problem ``init`` calls are a Python loop, because proxsuite has no vectorized init).
 The certified active-set refinement and the implicit gradient live in
-:mod:`~guardian_policy.coop.active_set` and :mod:`~guardian_policy.coop.qp_core`.
+:mod:`~guardian_policy.coop.solver.active_set` and :mod:`~guardian_policy.coop.solver.core`.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ import numpy as np
 def soft_problem(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                  G: np.ndarray, l: np.ndarray, u: np.ndarray, w1: float, w2: float
                  ) -> tuple[np.ndarray, ...]:
-    """Softened problem in ``batch_qp`` form ``(P, q, lb, ub, G, l, u)`` (float64 numpy).
+    """Softened problem in ``solver.batch`` form ``(P, q, lb, ub, G, l, u)`` (float64 numpy).
 
     Args:
         P: ``(k, nU, nU)``; q, lb, ub: ``(k, nU)``; G: ``(1 or k, r, nU)``; l, u: ``(k, r)``.

@@ -1,7 +1,7 @@
 """What the model identifications share: validation figures, the JSON record and the CLI.
 
-Used by :mod:`~guardian_policy.coop.identify_fixed_wing` (CanyonRun, JSBSim) and
-:mod:`~guardian_policy.coop.identify_quadrotor` (ForestTarget, RotorPy); the models they
+Used by :mod:`~guardian_policy.sysid.fixed_wing` (CanyonRun, JSBSim) and
+:mod:`~guardian_policy.sysid.quadrotor` (ForestTarget, RotorPy); the models they
 write are loaded by :func:`~guardian_policy.coop.linear_models.load_identified_model`.
 """
 
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from guardian_policy.coop.condensing import simulate
 from guardian_policy.coop.linear_models import LinearModel
+from guardian_policy.coop.solver.condensing import simulate
 
 #: ``(x (T + 1, n), u (T, m))``: a logged flight, or a piece of one
 Episode = tuple[np.ndarray, np.ndarray]

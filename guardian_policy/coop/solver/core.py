@@ -1,7 +1,7 @@
 """The numpy core of ``CooperativeQP``: which solver answers which batch element, and the
 differentiable wrapper around it.
 
-``solve_core`` takes a batch of problems in ``batch_qp`` form (float64 numpy) and answers
+``solve_core`` takes a batch of problems in ``solver.batch`` form (float64 numpy) and answers
 each element by the first of these paths that applies (``PATH_*`` codes, ``QPStatus.path``):
 
 0. ``PATH_CLOSED_FORM`` (exact, no solver): no output rows and a diagonal Hessian. Then
@@ -15,7 +15,7 @@ each element by the first of these paths that applies (``PATH_*`` codes, ``QPSta
    signs, stationary), which proves it is the optimum of the convex QP.
 2. ``PATH_PROXQP``: ProxQP (``BatchQP`` + ``solve_in_parallel``, or a persistent ``QP``
    at B = 1) on the hard problem, for everything the shortcut did not certify.
-3. ``PATH_PROXQP_SOFT``: ProxQP on the softened problem (``_soft``) where the hard one
+3. ``PATH_PROXQP_SOFT``: ProxQP on the softened problem (``solver.soft``) where the hard one
    was not solved (infeasible output bounds, iteration cap).
 4. ``PATH_FALLBACK``: non-finite answers: the box-free optimum clamped on the box.
 
@@ -34,9 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from guardian_policy.coop import batch_qp
-from guardian_policy.coop._soft import hard_gradients, soft_problem
-from guardian_policy.coop.active_set import (
+from guardian_policy.coop.solver import batch as batch_qp
+from guardian_policy.coop.solver.active_set import (
     KKTFactor,
     KKTPoint,
     active_signs,
@@ -48,7 +47,8 @@ from guardian_policy.coop.active_set import (
     kkt_point,
     solve_active_set,
 )
-from guardian_policy.coop.batch_qp import PROXQP_INF, BatchSolution, ProxQPSettings
+from guardian_policy.coop.solver.batch import PROXQP_INF, BatchSolution, ProxQPSettings
+from guardian_policy.coop.solver.soft import hard_gradients, soft_problem
 
 PATH_CLOSED_FORM, PATH_ACTIVE_SET, PATH_PROXQP, PATH_PROXQP_SOFT, PATH_FALLBACK = range(5)
 PATH_NAMES = ("closed_form", "active_set", "proxqp", "proxqp_soft", "fallback")

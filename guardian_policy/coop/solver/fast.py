@@ -17,10 +17,10 @@ import numpy as np
 import proxsuite
 import torch
 
-from guardian_policy.coop import batch_qp
-from guardian_policy.coop.active_set import block_entries
-from guardian_policy.coop.batch_qp import PROXQP_INF, BatchSolution, ProxQPSettings, _setup
-from guardian_policy.coop.condensing import prediction_matrices
+from guardian_policy.coop.solver import batch as batch_qp
+from guardian_policy.coop.solver.active_set import block_entries
+from guardian_policy.coop.solver.batch import PROXQP_INF, BatchSolution, ProxQPSettings, _setup
+from guardian_policy.coop.solver.condensing import prediction_matrices
 
 _CACHE_KEYS = ("Q_h", "Q_G", "u_min", "u_max", "A", "B", "C", "y_min", "y_max")
 
@@ -44,7 +44,7 @@ class NumpyProblem:
     ``build(params, u_R, u_G, I, x0)`` takes the ``CooperativeQP._params`` dict (float64
     CPU tensors, leading dimension 1 or B) and numpy inputs ``u_R, u_G`` ``(B, H, m)``,
     ``I`` ``(B,)``, ``x0`` ``(B, n)`` or None, and returns ``(P, q, lb, ub, G, l, u)`` in
-    ``batch_qp`` form (``G`` ``(1 or B, H p, H m)``, ``None`` without a model).
+    ``solver.batch`` form (``G`` ``(1 or B, H p, H m)``, ``None`` without a model).
     """
 
     def __init__(self, horizon: int) -> None:
@@ -153,7 +153,7 @@ class StepProblem(NamedTuple):
     parts: dict
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        """The same problem in ``batch_qp`` form ``(P, q, lb, ub, G, l, u)``, B = 1."""
+        """The same problem in ``solver.batch`` form ``(P, q, lb, ub, G, l, u)``, B = 1."""
         c, n = self.parts, self.q.shape[0]
         return (self.P[None], self.q[None], c["lb"], c["ub"], c["G"], self.lo_raw[None, n:],
                 self.hi_raw[None, n:])

@@ -1,6 +1,6 @@
 """Identify the fixed-wing prediction model of the cooperative QP from CanyonRun (JSBSim).
 
-``python -m guardian_policy.coop.identify_fixed_wing [--episodes 6] [--out PATH]``
+``python -m guardian_policy.sysid.fixed_wing [--episodes 6] [--out PATH]``
 
 Procedure (the one :mod:`~guardian_policy.coop.linear_models` describes):
 
@@ -20,15 +20,13 @@ stick holds the climb rate and the model needs no constant term.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 
-from guardian_policy.coop import identification
-from guardian_policy.coop.linear_models import LinearModel, fit_linear_model
+from guardian_policy.coop.linear_models import MODELS_DIR, LinearModel, fit_linear_model
+from guardian_policy.sysid import identification
 
-MODEL_PATH = Path(__file__).resolve().parent / "models" / "fixed_wing_f16.json"
+MODEL_PATH = MODELS_DIR / "fixed_wing_f16.json"
 STATE_NAMES = ("bank_rad", "roll_rate_rad_s", "height_m", "climb_rate_m_s")
 OUTPUT_NAMES = ("bank_rad", "height_m")
 FIRST_SEED = 20_000
@@ -97,7 +95,7 @@ def identify(episodes: int = 6, validation_episodes: int = 2, excitation: float 
         model, STATE_NAMES, ["roll_stick", "pitch_stick"], OUTPUT_NAMES,
         fit_seeds=fit_seeds, validation_seeds=val_seeds, samples=int(len(x)),
         excitation=excitation, validation=validate(model, held_out["episodes"]),
-        command=f"python -m guardian_policy.coop.identify_fixed_wing --episodes {episodes}")
+        command=f"python -m guardian_policy.sysid.fixed_wing --episodes {episodes}")
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -1,6 +1,6 @@
 """Identify the quadrotor prediction model of the cooperative QP from ForestTarget (RotorPy).
 
-``python -m guardian_policy.coop.identify_quadrotor [--episodes 12] [--out PATH]``
+``python -m guardian_policy.sysid.quadrotor [--episodes 12] [--out PATH]``
 
 Procedure (the one :mod:`~guardian_policy.coop.linear_models` describes):
 
@@ -64,15 +64,14 @@ the 1 s RMSE includes what it costs at the yaw rates flown (up to 60 deg/s).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from guardian_policy.coop import identification
-from guardian_policy.coop.linear_models import LinearModel, fit_linear_model
+from guardian_policy.coop.linear_models import MODELS_DIR, LinearModel, fit_linear_model
+from guardian_policy.sysid import identification
 
-MODEL_PATH = Path(__file__).resolve().parent / "models" / "quadrotor_hummingbird.json"
+MODEL_PATH = MODELS_DIR / "quadrotor_hummingbird.json"
 STATE_NAMES = ("forward_m", "right_m", "height_m", "v_forward_m_s", "v_right_m_s", "v_up_m_s",
                "yaw_right_rad", "roll_rad", "pitch_rad")
 INPUT_NAMES = ("forward_velocity", "right_velocity", "up_velocity", "yaw_rate")
@@ -189,7 +188,7 @@ def identify(episodes: int = 12, validation_episodes: int = 4, max_time: float =
         fit_seeds=fit_seeds, validation_seeds=val_seeds,
         steps=int(sum(len(f["action"]) for f in log["flights"])), samples=int(len(x)),
         integrators=INTEGRATORS, horizon=HORIZON, max_time=max_time, validation=validate(model, held_out["flights"]),
-        command=(f"python -m guardian_policy.coop.identify_quadrotor --episodes {episodes} "
+        command=(f"python -m guardian_policy.sysid.quadrotor --episodes {episodes} "
                  f"--validation-episodes {validation_episodes}"))
 
 

@@ -1,6 +1,6 @@
 """Batched active-set KKT solves of small dense QPs in numpy, with an optimality certificate.
 
-Problem form (one per batch element, as in ``batch_qp``)::
+Problem form (one per batch element, as in ``solver.batch``)::
 
     min_x  1/2 x' P x + q' x   s.t.  lb <= x <= ub,   l <= G x <= u
 
