@@ -3,6 +3,7 @@
     guardian-policy bench {attention,qp,env,data,train,forest,all}  benchmarks, side by side
     guardian-policy record RECIPE [--a.b=value ...]          record flights into a LeRobot dataset
     guardian-policy train RECIPE [--a.b=value ...] [--resume] behaviour cloning
+    guardian-policy dagger RECIPE [--a.b=value ...] [--rounds=N] cloning, then DAgger rounds
     guardian-policy experiment RECIPE [--out=DIR] [--workers=N] the paper's experiment (main job)
     guardian-policy experiment-merge DIR... --out DIR        join runs split by seed range
     guardian-policy demo [--env canyon|forest] [--out DIR]   the pilots flying alone
@@ -37,6 +38,8 @@ BENCHMARKS = {
 PASSTHROUGH = {
     "record": ("guardian_policy.data.record", "record flights into a LeRobot dataset (RECIPE [--a.b=value])"),
     "train": ("guardian_policy.training.train", "behaviour-clone a policy (RECIPE [--a.b=value] [--resume])"),
+    "dagger": ("guardian_policy.training.dagger",
+               "behaviour cloning, then DAgger rounds: record, train, resumable (RECIPE [--rounds=N])"),
     "experiment": ("guardian_policy.experiment.run",
                    "the paper's simulation experiment, the main job (RECIPE [--out=DIR] [--workers=N])"),
     "experiment-merge": ("guardian_policy.experiment.merge", "merge experiment runs (DIR... --out DIR)"),

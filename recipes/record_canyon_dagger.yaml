@@ -1,4 +1,6 @@
 # DAgger (Ross et al. 2011) for the guardian: the policy being trained flies, the expert labels.
+# One recording on its own; `guardian-policy dagger recipes/dagger_canyon.yaml` records every
+# round with this recipe's settings (its `record:` section) and trains after each.
 #
 #   guardian-policy record recipes/record_canyon_dagger.yaml \
 #       --augment.policy=runs/guardian_canyon_cfc_m40 --dataset.root=data_local/canyon_dagger_m40_1
@@ -34,7 +36,7 @@ dataset:
 augment:
   enabled: true
   mode: policy
-  policy: runs/guardian_canyon_cfc_m40  # round 0 (recipes/guardian_canyon_cfc.yaml): its best checkpoint
+  policy: runs/guardian_canyon_cfc_m40  # round 0 of recipes/dagger_canyon.yaml: its best checkpoint
   start_probability: 0.03               # a burst about every 1.7 s of expert flight
   warmup_steps: 20
   min_steps: 10

@@ -152,22 +152,29 @@ def test_existing_run_needs_resume_or_overwrite(tiny_run: Path) -> None:
 
 
 def test_recipes_parse() -> None:
-    for name in ("guardian_canyon_cfc", "guardian_canyon_lstm", "pilot_imitation_canyon"):
+    from guardian_policy.training.dagger import parse_config as parse_dagger
+    from guardian_policy.training.dagger import plan
+
+    for name in ("pilot_imitation_canyon", "guardian_forest_cfc"):
         cfg = parse_config([str(REPO / "recipes" / f"{name}.yaml")])
         assert cfg.eval.first_seed >= 100 and cfg.steps > 0
     # every round of the paper's comparison: same data, budget and optimizer, only the head differs
+    recipe = str(REPO / "recipes" / "dagger_canyon.yaml")
+    cfcs, lstms = (plan(parse_dagger([recipe, f"--train.policy.head={h}"])) for h in ("cfc", "lstm"))
     previous = None
-    for suffix in ("", "_dagger", "_dagger2", "_dagger3", "_dagger4", "_dagger5"):
-        cfc, lstm = (parse_config([str(REPO / "recipes" / f"guardian_canyon_{h}{suffix}.yaml")])
-                     for h in ("cfc", "lstm"))
+    for c_round, l_round in zip(cfcs, lstms, strict=True):
+        cfc, lstm = c_round.train, l_round.train
+        assert cfc.eval.first_seed >= 100 and cfc.steps > 0
         assert (cfc.policy.head, lstm.policy.head) == ("cfc", "lstm")
         assert (cfc.steps, cfc.batch_size, cfc.data, cfc.optim, cfc.augment, cfc.eval) == (
             lstm.steps, lstm.batch_size, lstm.data, lstm.optim, lstm.augment, lstm.eval)
+        assert c_round.record == l_round.record  # the DAgger flights are the CfC's for both
         # each DAgger round continues the previous round on its data plus one new recording
         if previous is not None:
             assert (cfc.init_from, lstm.init_from) == (previous[0].output_dir, previous[1].output_dir)
             assert cfc.data.root == previous[0].data.root
             assert cfc.data.extra_roots[:-1] == previous[0].data.extra_roots
+            assert cfc.data.extra_roots[-1] == c_round.record.dataset.root
             assert cfc.data.extra_roots[-1] not in (cfc.data.root, *previous[0].data.extra_roots)
         previous = (cfc, lstm)
 

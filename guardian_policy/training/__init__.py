@@ -5,6 +5,7 @@ module                      does
 ==========================  ===========================================================
 :mod:`.config`              ``TrainConfig`` (draccus dataclasses; YAML recipes in recipes/)
 :mod:`.train`               ``guardian-policy train RECIPE [--a.b=value ...] [--resume]``
+:mod:`.dagger`              ``guardian-policy dagger RECIPE [--rounds=N]``: cloning, then DAgger rounds
 :mod:`.loop`                the training loop (``train(cfg) -> final metrics``)
 :mod:`.sampling`            batch order as a function of (seed, step): exact resumes
 :mod:`.augment`             raycast noise; brightness / contrast / saturation for RGB

@@ -1,17 +1,20 @@
 """``guardian-policy train RECIPE [--a.b=value ...] [--resume]``: behaviour cloning.
 
 ``RECIPE`` is a YAML file of :class:`~guardian_policy.training.config.TrainConfig` fields
-(``recipes/guardian_canyon_cfc.yaml``); any field can be overridden on the command line.
+(``recipes/guardian_forest_cfc.yaml``); any field can be overridden on the command line.
 ``--resume`` continues the run in ``output_dir`` from its last checkpoint and, with the same
 seed, reproduces the loss curve an unbroken run would have drawn. The same command runs
 under ``accelerate launch [--num_processes N] [--cpu] -m guardian_policy.training.train ...``.
 
 Examples::
 
-    guardian-policy train recipes/guardian_canyon_cfc.yaml
-    guardian-policy train recipes/guardian_canyon_cfc.yaml --steps=50 --output_dir=runs/try
-    guardian-policy train recipes/guardian_canyon_cfc.yaml --output_dir=runs/try --resume
-    python -m guardian_policy.training.train recipes/guardian_canyon_lstm.yaml --eval.every=0
+    guardian-policy train recipes/guardian_forest_cfc.yaml
+    guardian-policy train recipes/guardian_forest_cfc.yaml --steps=50 --output_dir=runs/try
+    guardian-policy train recipes/guardian_forest_cfc.yaml --output_dir=runs/try --resume
+    python -m guardian_policy.training.train recipes/pilot_imitation_canyon.yaml --eval.every=0
+
+The canyon guardians' rounds (behaviour cloning, then DAgger) run as one command,
+``guardian-policy dagger recipes/dagger_canyon.yaml`` (:mod:`guardian_policy.training.dagger`).
 """
 
 from __future__ import annotations
