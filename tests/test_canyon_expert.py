@@ -92,7 +92,7 @@ def test_pilot_kwargs_reach_the_expert():
     import gymnasium as gym
 
     import guardian_policy.envs  # noqa: F401  (registers the ids)
-    from guardian_policy.data.pilots import make_pilot
+    from guardian_policy.pilots import make_pilot
 
     env = gym.make("guardian_policy/CanyonRun-v0", flight_distance=600.0, control_rate=10.0)
     tuned = make_pilot("expert", env, preferred_clearance=40.0)

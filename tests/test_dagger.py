@@ -19,8 +19,7 @@ import torch
 from guardian_policy.data.augment import AugmentConfig, Perturber
 from guardian_policy.data.loading import SequenceDataset, concat_frames, load_frames, open_dataset
 from guardian_policy.data.metadata import read_episode_meta
-from guardian_policy.data.pilots import make_pilot, reset_pilot
-from guardian_policy.pilots import NetworkPilot
+from guardian_policy.pilots import NetworkPilot, make_pilot, reset_pilot
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.policies.modeling_guardian import resolve_pretrained
 from guardian_policy.training.checkpoint import dataset_fingerprint, datasets_fingerprint

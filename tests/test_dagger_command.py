@@ -18,9 +18,9 @@ from guardian_policy.data.config import RecordConfig
 from guardian_policy.data.record import parse_config as parse_record
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.training.dagger import (
-    DAGGER_ROUND_SEEDS,
     LEARNER,
     DaggerConfig,
+    dagger_seeds,
     main,
     parse_config,
     plan,
@@ -185,9 +185,10 @@ def dagger_config(**kw) -> DaggerConfig:
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(1200, 1899), st.integers(1, 150), st.integers(1, 150), st.integers(0, 12))
+@given(st.integers(1200, 1999), st.integers(1, 150), st.integers(1, 150), st.integers(0, 12))
 def test_round_seeds_never_meet_and_stay_reserved(first: int, per_round: int, episodes: int, rounds: int) -> None:
-    allowed = DAGGER_ROUND_SEEDS["guardian_policy/CanyonRun-v0"]
+    [allowed] = dagger_seeds("guardian_policy/CanyonRun-v0")  # the EnvSpec's DAgger row
+    assert allowed == range(1200, 2000)
     kw = dict(first_seed=first, seeds_per_round=per_round, episodes=episodes, rounds=rounds)
     last = first + per_round * (rounds - 1) + episodes - 1
     if episodes > per_round:
@@ -206,14 +207,14 @@ def test_round_seeds_never_meet_and_stay_reserved(first: int, per_round: int, ep
 
 
 def test_the_recipes_rounds_fit_the_reserved_range() -> None:
-    """Seven rounds of 60 flights fit CanyonRun's DAgger seeds; the eighth would meet the
-    learner-only probes (1900..), and the range is the seeds table's."""
+    """Eight rounds of 60 flights fit CanyonRun's DAgger seeds 1200..1999 (the EnvSpec's row,
+    which is the seeds table's); a ninth would leave them."""
     import guardian_policy.training.config as training_config
 
-    seeds = [s for k in range(1, 8) for s in parse_config([RECIPE, "--rounds=7"]).round_seeds(k)]
-    assert len(seeds) == len(set(seeds)) == 7 * 60 and min(seeds) == 1200 and max(seeds) < 1900
-    with pytest.raises(RecipeError, match="Got seeds 1200..1959"):
-        parse_config([RECIPE, "--rounds=8"])
+    seeds = [s for k in range(1, 9) for s in parse_config([RECIPE, "--rounds=8"]).round_seeds(k)]
+    assert len(seeds) == len(set(seeds)) == 8 * 60 and min(seeds) == 1200 and max(seeds) < 2000
+    with pytest.raises(RecipeError, match="Got seeds 1200..2059"):
+        parse_config([RECIPE, "--rounds=9"])
     assert "1200 .. 1999       CanyonRun DAgger" in training_config.__doc__
 
 

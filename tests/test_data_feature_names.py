@@ -34,8 +34,8 @@ def _record_legacy(root: Path) -> None:
 
     from guardian_policy.data.durable import one_file_per_episode
     from guardian_policy.data.metadata import write_recording_meta
-    from guardian_policy.data.pilots import make_pilot
     from guardian_policy.data.recorder import config_dict
+    from guardian_policy.pilots import make_pilot
 
     cfg = toy_record_config(str(root), episodes=len(SEEDS), max_steps=15, seed=SEEDS[0])
     env = make_env(cfg.env)

@@ -138,8 +138,8 @@ def test_reset_options_must_be_a_list_of_dicts():
 
 
 def test_forest_expert_is_the_recording_pilot():
-    from guardian_policy.data.pilots import make_pilot
     from guardian_policy.envs.forest.expert import ForestExpert
+    from guardian_policy.pilots import make_pilot
 
     env = gym.make("guardian_policy/ForestTarget-v0", resolution=(9, 16), max_speed=(2.0, 1.0, 1.0))
     pilot = make_pilot("expert", env)

@@ -4,7 +4,6 @@ augmentation labels, the recipe CLI and its errors."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -195,7 +194,7 @@ def test_cli_errors_and_overwrite_after_checks(tmp_path, capsys):
     assert open_dataset(root).meta.total_episodes == 1
 
 
-def test_unknown_pilot_and_missing_profile(tmp_path, monkeypatch):
+def test_unknown_pilot_and_missing_profile(tmp_path):
     cfg = toy_record_config(str(tmp_path / "x"), episodes=1)
     cfg.pilot.name = "nobody"
     with pytest.raises(ValueError, match="pilot.name must be one of"):
@@ -203,19 +202,17 @@ def test_unknown_pilot_and_missing_profile(tmp_path, monkeypatch):
     cfg.pilot.name = "profile"
     with pytest.raises(ValueError, match="pilot.profile must name a simulated pilot profile"):
         record_to(cfg, tmp_path / "x", [0])
-    # until the pilots package exists, naming a profile fails and says what is missing
-    monkeypatch.setitem(sys.modules, "guardian_policy.pilots", None)
-    cfg.pilot.profile = "novice"
-    with pytest.raises(ValueError, match="pilot profile 'novice' needs guardian_policy.pilots"):
+    cfg.pilot.profile = "nobody_we_know"
+    with pytest.raises(ValueError, match="pilot.name must be one of .*'novice'"):
         record_to(cfg, tmp_path / "y", [0])
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 
 def test_registered_pilot_hook(tmp_path):
-    from guardian_policy.data.pilots import PILOTS, register_pilot
     from guardian_policy.data.toy import ToyPilot
+    from guardian_policy.pilots import register_pilot, unregister_pilot
 
-    register_pilot("toy_calm", lambda env, profile=None, **kw: ToyPilot(noise=0.0))
+    register_pilot("toy_calm", lambda env, **kw: ToyPilot(noise=0.0))
     try:
         cfg = toy_record_config(str(tmp_path / "h"), episodes=1, max_steps=3)
         cfg.pilot.name = "toy_calm"
@@ -223,7 +220,7 @@ def test_registered_pilot_hook(tmp_path):
         with pytest.raises(ValueError, match="already registered"):
             register_pilot("toy_calm", ToyPilot)
     finally:
-        PILOTS.pop("toy_calm")
+        unregister_pilot("toy_calm")
 
 
 def test_recipes_parse():

@@ -173,7 +173,7 @@ def test_a_profiles_file_of_ones_own(tmp_path):
     assert isinstance(flying, BasePilot) and flying.profile.name == "astronaut"
     with pytest.raises(FileNotFoundError, match="path: pilot profiles file .*nowhere.yaml"):
         load_profiles(tmp_path / "nowhere.yaml")
-    with pytest.raises(ValueError, match=r"pilot must be one of .*astronaut.*Got 'novice'"):
+    with pytest.raises(ValueError, match=r"pilot.name must be one of .*astronaut.*Got 'novice'"):
         make_pilot("novice", Env(), profiles_file=mine)
     with pytest.raises(TypeError, match="path must be"):
         load_profiles(3)
@@ -257,7 +257,8 @@ def test_overload_raises_crash_rate_on_canyonrun():
 
 
 def test_profile_names_never_shadow_scripted_pilots():
-    from guardian_policy.pilots.registry import CLASSIC, pilot_names
+    from guardian_policy.pilots.registry import pilot_names
 
     names = pilot_names()
-    assert len(names) == len(set(names)) and not set(load_profiles()) & set(CLASSIC)
+    scripted = {"expert", "noisy", "laggy", "noop", "sensor_limited", "toy", "replay"}
+    assert len(names) == len(set(names)) and scripted <= set(names) and not set(load_profiles()) & scripted

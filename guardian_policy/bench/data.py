@@ -86,8 +86,8 @@ def _env_pilot_rate(cfg, steps: int) -> float:
     """Frames/s of env.step + pilot.act alone (no dataset)."""
     import numpy as np
 
-    from guardian_policy.data.pilots import make_pilot, reset_pilot
     from guardian_policy.data.recorder import make_env
+    from guardian_policy.pilots import make_pilot, reset_pilot
 
     env = make_env(cfg.env)
     pilot = make_pilot(cfg.pilot.name, env, profile=cfg.pilot.profile, **cfg.pilot.kwargs)

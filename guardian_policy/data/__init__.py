@@ -1,8 +1,8 @@
 """Demonstration datasets in LeRobot v3.0 format: recording and sequence loading.
 
 Recording (``guardian-policy record RECIPE``): :mod:`~guardian_policy.data.record`,
-features in :mod:`~guardian_policy.data.features`, pilots by name in
-:mod:`~guardian_policy.data.pilots`, closed-loop augmentation in
+features in :mod:`~guardian_policy.data.features`, pilots by name from
+:mod:`guardian_policy.pilots`, closed-loop augmentation in
 :mod:`~guardian_policy.data.augment`, parallel workers and merging in
 :mod:`~guardian_policy.data.parallel`; every episode committed to disk as it completes, and
 a killed recording repaired, in :mod:`~guardian_policy.data.durable`.
@@ -42,11 +42,9 @@ from guardian_policy.data.loading import (  # noqa: E402
     split_episodes,
 )
 from guardian_policy.data.parallel import merge_datasets  # noqa: E402
-from guardian_policy.data.pilots import PILOTS, make_pilot, register_pilot  # noqa: E402
 
 __all__ = [
     "IMAGE_QUANTIZATION",
-    "PILOTS",
     "AugmentConfig",
     "DatasetConfig",
     "DatasetFileError",
@@ -60,10 +58,8 @@ __all__ = [
     "load_normalization_stats",
     "make_dataloader",
     "make_features",
-    "make_pilot",
     "merge_datasets",
     "open_dataset",
-    "register_pilot",
     "repair_recording",
     "split_episodes",
 ]

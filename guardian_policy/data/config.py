@@ -38,10 +38,11 @@ class EnvConfig:
 
 @dataclass
 class PilotConfig:
-    """Who flies (see :mod:`guardian_policy.data.pilots`)."""
+    """Who flies (see :mod:`guardian_policy.pilots.registry`)."""
 
     name: str = "expert"
-    """A name in ``guardian_policy.data.pilots.PILOTS``."""
+    """A pilot name of ``guardian_policy.pilots.pilot_names()`` (``profile``: the one
+    named by ``profile``)."""
     profile: str | None = None
     """Simulated pilot profile (pilot ``profile``)."""
     kwargs: dict[str, Any] = field(default_factory=dict)

@@ -35,8 +35,8 @@ from guardian_policy.data.durable import (
     repair_recording,
 )
 from guardian_policy.data.metadata import append_episode_meta, to_jsonable, write_recording_meta
-from guardian_policy.data.pilots import make_pilot, reset_pilot
 from guardian_policy.data.video import VIDEO_BACKEND, quiet_encoder
+from guardian_policy.pilots.registry import make_pilot, reset_pilot
 from guardian_policy.utils.env_ids import check_env_id
 
 ProgressFn = Callable[[dict[str, Any]], None]

@@ -6,7 +6,14 @@ from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, Se
 from guardian_policy.pilots.human_input import JoystickPilot, KeyboardPilot
 from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
 from guardian_policy.pilots.network_pilot import NetworkPilot
-from guardian_policy.pilots.registry import make_expert, make_pilot, pilot_names
+from guardian_policy.pilots.registry import (
+    make_expert,
+    make_pilot,
+    pilot_names,
+    register_pilot,
+    reset_pilot,
+    unregister_pilot,
+)
 from guardian_policy.pilots.simulated_human import HumanProfile, SimulatedHumanPilot, load_profiles
 
 __all__ = [
@@ -28,5 +35,8 @@ __all__ = [
     "make_expert",
     "make_pilot",
     "pilot_names",
+    "register_pilot",
+    "reset_pilot",
     "sanitize_gaze",
+    "unregister_pilot",
 ]

@@ -1,15 +1,25 @@
-"""Pilots by name, as recipes and the command line name them.
+"""Pilots by name, as recipes and the command line name them: the one registry.
 
 ==============================  ===========================================================
 name                            pilot
 ==============================  ===========================================================
 ``expert``                      the environment's privileged scripted expert
 a profile of ``profiles.yaml``  :class:`SimulatedHumanPilot` around the expert
+``profile``                     the profile named by ``profile=`` (recording recipes'
+                                ``pilot.profile``)
 ``noisy``                       :class:`NoisyPilot` around the expert (``eps=0.3``)
 ``laggy``                       :class:`LaggyPilot` around the expert (``p_repeat=0.8``)
 ``noop``                        :class:`NoopPilot`
 ``sensor_limited``              :class:`SensorLimitedPilot`: the expert blind to obstacles
+``toy``                         :class:`guardian_policy.data.toy.ToyPilot` (tests, benchmark)
+``replay``                      :class:`guardian_policy.data.replay.ReplayPilot`: a dataset's
+                                flights again (``root=``), to re-record them under another
+                                sensor
 ==============================  ===========================================================
+
+:func:`register_pilot` adds a name: ``factory(env, **kwargs) -> pilot``. A pilot is a
+:class:`~guardian_policy.pilots.base.Pilot` or anything with its methods (``reset(seed)``,
+``act(observation, info)``, optionally ``gaze(t)``); :func:`make_pilot` refuses others.
 
 Each environment names its expert in its :class:`~guardian_policy.envs.EnvSpec` and exposes its
 control period ``dt`` (s) and the observation's ``fov_deg`` (horizontal, vertical) on its
@@ -29,6 +39,8 @@ ahead). No further vehicle parameter was needed.
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +50,6 @@ from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, Se
 from guardian_policy.pilots.simulated_human import SimulatedHumanPilot, load_profiles
 
 OBSTACLE_KEYS = ("obstacle_kind", "obstacle_position", "obstacle_distance", "obstacle_boxes")
-CLASSIC = ("expert", "noisy", "laggy", "noop", "sensor_limited")
 
 
 def env_timing(env: Any) -> tuple[float, tuple[float, float]]:
@@ -77,27 +88,56 @@ def make_expert(env: Any, **kwargs: Any) -> Pilot:
         return expert_cls(**kwargs)
 
 
+PilotFactory = Callable[..., Any]
+"""``factory(env, **kwargs) -> pilot``."""
+_FACTORIES: dict[str, PilotFactory] = {}
+
+
+def register_pilot(name: str, factory: PilotFactory, *, overwrite: bool = False) -> None:
+    """Make ``name`` a pilot of :func:`make_pilot` (and of recipes' ``pilot.name``).
+
+    Raises:
+        ValueError: an empty name, or one already registered without ``overwrite``.
+        TypeError: ``factory`` is not callable.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"name must be a non-empty string. Got {name!r}.")
+    if not callable(factory):
+        raise TypeError(f"factory must be callable. Got {type(factory).__name__}.")
+    if name in _FACTORIES and not overwrite:
+        raise ValueError(f"pilot {name!r} is already registered; pass overwrite=True to replace it.")
+    _FACTORIES[name] = factory
+
+
+def unregister_pilot(name: str) -> None:
+    """Remove a name :func:`register_pilot` added (KeyError if none)."""
+    del _FACTORIES[name]
+
+
 def _profiles(profiles_file: str | Path | None = None) -> dict:
     profiles = load_profiles(profiles_file)
-    clash = sorted(set(profiles) & set(CLASSIC))
+    clash = sorted(set(profiles) & set(_FACTORIES))
     if clash:
-        raise ValueError(f"pilot profiles must not reuse the names of scripted pilots {CLASSIC}. Got {clash}.")
+        raise ValueError(f"pilot profiles must not reuse the names of registered pilots {sorted(_FACTORIES)}. "
+                         f"Got {clash}.")
     return profiles
 
 
 def pilot_names(profiles_file: str | Path | None = None) -> list[str]:
     """Every name :func:`make_pilot` accepts (with the profiles of ``profiles_file``; None:
     the shipped ones)."""
-    return [*CLASSIC, *_profiles(profiles_file)]
+    return [*_FACTORIES, *_profiles(profiles_file)]
 
 
-def make_pilot(name: str, env: Any, *, profiles_file: str | Path | None = None, **kwargs: Any) -> Pilot:
-    """Build the pilot called ``name`` for ``env``; ``kwargs`` go to the wrapper, or for
-    ``expert`` to the expert itself (e.g. ``CanyonExpert(preferred_clearance=40.0)``).
+def make_pilot(name: str, env: Any, *, profile: str | None = None, profiles_file: str | Path | None = None,
+               **kwargs: Any) -> Pilot:
+    """Build the pilot called ``name`` for ``env``; ``kwargs`` go to its factory (for
+    ``expert`` to the expert itself, e.g. ``CanyonExpert(preferred_clearance=40.0)``).
 
     Args:
-        name: a scripted pilot of :data:`CLASSIC` or a profile name of ``profiles_file``.
+        name: a registered pilot (the module's table) or a profile name of ``profiles_file``.
         env: the environment flown (its expert, ``dt`` and ``fov_deg``).
+        profile: for ``name="profile"``, the profile to build.
         profiles_file: a profiles file of your own
             (:func:`~guardian_policy.pilots.simulated_human.load_profiles`); None: the
             shipped profiles.
@@ -105,20 +145,55 @@ def make_pilot(name: str, env: Any, *, profiles_file: str | Path | None = None, 
     Raises:
         ValueError: ``name`` is not a known pilot (the message lists them).
         FileNotFoundError: ``profiles_file`` does not exist.
+        TypeError: the factory built something without ``reset`` and ``act``.
     """
+    if name == "profile":
+        if not profile:
+            raise ValueError("pilot.profile must name a simulated pilot profile for pilot 'profile'. Got None.")
+        name = profile
     profiles = _profiles(profiles_file)
-    if name not in CLASSIC and name not in profiles:
-        raise ValueError(f"pilot must be one of {[*CLASSIC, *profiles]}. Got {name!r}.")
-    if name == "noop":
-        return NoopPilot(int(env.action_space.shape[0]))
-    if name == "expert":
-        return make_expert(env, **kwargs)
-    expert = make_expert(env)
-    if name == "noisy":
-        return NoisyPilot(expert, **kwargs)
-    if name == "laggy":
-        return LaggyPilot(expert, **kwargs)
-    if name == "sensor_limited":
-        return SensorLimitedPilot(expert, kwargs.pop("hidden_keys", OBSTACLE_KEYS), **kwargs)
-    dt, fov = env_timing(env)
-    return SimulatedHumanPilot(expert, profiles[name], dt=dt, fov_deg=fov)
+    if name in _FACTORIES:
+        pilot = _FACTORIES[name](env, **kwargs)
+    elif name in profiles:
+        dt, fov = env_timing(env)
+        pilot = SimulatedHumanPilot(make_expert(env), profiles[name], dt=dt, fov_deg=fov)
+    else:
+        raise ValueError(f"pilot.name must be one of {[*_FACTORIES, 'profile', *profiles]}. Got {name!r}.")
+    if not (callable(getattr(pilot, "act", None)) and callable(getattr(pilot, "reset", None))):
+        raise TypeError(f"pilot {name!r} must have reset(seed) and act(observation, info). "
+                        f"Got {type(pilot).__name__}.")
+    return pilot
+
+
+def reset_pilot(pilot: Any, seed: int | None) -> None:
+    """``pilot.reset(seed)``, tolerating a pilot whose reset takes no seed."""
+    try:
+        takes_seed = len(inspect.signature(pilot.reset).parameters) > 0
+    except (TypeError, ValueError):  # builtins without a signature
+        takes_seed = True
+    if takes_seed:
+        pilot.reset(seed)
+    else:
+        pilot.reset()
+
+
+def _toy(env: Any, **kwargs: Any) -> Any:
+    from guardian_policy.data.toy import ToyPilot  # the toy env's module registers its id
+
+    return ToyPilot(**kwargs)
+
+
+def _replay(env: Any, **kwargs: Any) -> Any:
+    from guardian_policy.data.replay import ReplayPilot  # reads LeRobot datasets: loaded on use
+
+    return ReplayPilot(env, **kwargs)
+
+
+register_pilot("expert", make_expert)
+register_pilot("noisy", lambda env, **kw: NoisyPilot(make_expert(env), **kw))
+register_pilot("laggy", lambda env, **kw: LaggyPilot(make_expert(env), **kw))
+register_pilot("noop", lambda env, **kw: NoopPilot(int(env.action_space.shape[0]), **kw))
+register_pilot("sensor_limited", lambda env, hidden_keys=OBSTACLE_KEYS, **kw: SensorLimitedPilot(
+    make_expert(env), hidden_keys, **kw))
+register_pilot("toy", _toy)
+register_pilot("replay", _replay)

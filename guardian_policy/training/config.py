@@ -182,7 +182,7 @@ class EvalConfig:
     ForestTarget ``image``)."""
     reset_options: list[dict[str, Any]] = field(default_factory=list)
     """``env.reset`` options of the validation episodes, episode ``i`` taking entry
-    ``i % len`` (as the recorder's ``env.reset_options``); empty: none (CanyonRun).
+    ``i mod len`` (as the recorder's ``env.reset_options``); empty: none (CanyonRun).
     ForestTarget recipes cycle its 4 start points x 3 seasons."""
     metric: str = "reward"
     """Closed-loop figure that picks the best checkpoint: one of ``METRICS`` the env reports

@@ -11,7 +11,7 @@ round ``k = 1 .. rounds`` then
    recording so far (``guardian-policy train`` with ``init_from``).
 
 Everything a round needs is derived from the round number: its recording's seeds (a block of
-the env's DAgger seeds, :data:`DAGGER_ROUND_SEEDS`), its folders (from ``output_root``,
+the env's DAgger seeds, :func:`dagger_seeds`), its folders (from ``output_root``,
 ``name`` and ``recordings``), its learner and its starting weights. ``round_overrides`` holds
 what changes from a round on (the budget of the DAgger rounds, an EMA of the weights).
 
@@ -42,17 +42,24 @@ from typing import Any, TypeVar
 
 from guardian_policy.data.augment import AugmentConfig
 from guardian_policy.data.config import RecordConfig
+from guardian_policy.envs.spec import find_env_spec
 from guardian_policy.training.config import TEST_SEEDS, TrainConfig
 from guardian_policy.utils.recipes import RecipeError, parse_recipe
 
-__all__ = ["DAGGER_ROUND_SEEDS", "DaggerConfig", "RoundPlan", "main", "parse_config", "plan", "run"]
+__all__ = ["DaggerConfig", "dagger_seeds", "RoundPlan", "main", "parse_config", "plan", "run"]
 
 USAGE = "usage: guardian-policy dagger RECIPE.yaml [--a.b=value ...] [--rounds=N]  (--help: fields)"
 
-#: env id -> the seeds DAgger rounds record (the seeds table of
-#: :mod:`guardian_policy.training.config`): CanyonRun reserves 1200..1999 for DAgger, of which
-#: 1900..1999 stay for the learner-only probes of docs/model_card_log.md.
-DAGGER_ROUND_SEEDS: dict[str, range] = {"guardian_policy/CanyonRun-v0": range(1200, 1900)}
+DAGGER_USE = "DAgger"
+"""The ``use`` of the env's ``EnvSpec.reserved_seeds`` rows that DAgger rounds record in."""
+
+
+def dagger_seeds(env_id: str) -> list[range]:
+    """The seed ranges ``env_id``'s :class:`~guardian_policy.envs.EnvSpec` reserves for DAgger
+    recordings (CanyonRun: 1200..1999); ``[]`` for an env without a record or without such a row."""
+    spec = find_env_spec(env_id)
+    rows = () if spec is None else spec.reserved_seeds
+    return [range(first, last + 1) for first, last, use in rows if use == DAGGER_USE]
 
 #: fields each round sets itself; a recipe or an override that sets them is refused
 DERIVED_FIELDS = {
@@ -117,7 +124,7 @@ class DaggerConfig:
     first_seed: int = 1200
     """First seed of round 1's recording; round k records seeds ``first_seed + seeds_per_round
     * (k - 1) + i``, ``i < record.episodes``. They must lie in the env's DAgger seeds
-    (:data:`DAGGER_ROUND_SEEDS`), where it has them."""
+    (:func:`dagger_seeds`), where it has them."""
     seeds_per_round: int = 100
     """Seeds set aside for each round (at least ``record.episodes``)."""
 
@@ -155,11 +162,12 @@ class DaggerConfig:
             )
         if self.rounds:
             first, last = self.round_seeds(1)[0], self.round_seeds(self.rounds)[-1]
-            allowed = DAGGER_ROUND_SEEDS.get(self.record.env.id)
-            if allowed is not None and not (first in allowed and last in allowed):
+            ranges = dagger_seeds(self.record.env.id)
+            if ranges and not any(first in r and last in r for r in ranges):
+                spans = ", ".join(f"{r.start}..{r.stop - 1}" for r in ranges)
                 raise ValueError(
                     f"first_seed, seeds_per_round and rounds must keep the recordings in the DAgger "
-                    f"seeds {allowed.start}..{allowed.stop - 1} of {self.record.env.id}. Got seeds "
+                    f"seeds {spans} of {self.record.env.id}. Got seeds "
                     f"{first}..{last} (first_seed={self.first_seed}, seeds_per_round="
                     f"{self.seeds_per_round}, rounds={self.rounds})."
                 )
