@@ -7,15 +7,16 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from guardian_policy.coop.decision import Decider, DecisionInputs
 from guardian_policy.coop.gates import (
     ConstantGate,
-    Gate,
     RandomGate,
     TimeToCollisionGate,
     blend_to_intervention,
     central_window,
     time_to_collision,
 )
+from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig, SwitchReason
 
 MAX_RANGE, CRUISE = 800.0, 110.0
 
@@ -136,7 +137,7 @@ def test_ttc_gate_reset_and_batch():
         gate.reset(torch.tensor([True, False, True]))
     gate.reset()
     assert gate.step(_ahead([100.0] * 3), None).shape == (3,)
-    assert isinstance(gate, Gate)
+    assert isinstance(gate, Decider)
 
 
 @pytest.mark.parametrize("kw, name", [
@@ -326,15 +327,46 @@ def test_decide_carries_the_gates_state_as_step_keeps_it(make):
     carry = None
     for t in ttcs:
         obs = _ahead([100.0 * t, 100.0 * t + 40.0])
-        I, carry = passed.decide(obs, None, carry)
+        I, carry = passed.intervene(obs, None, carry)
         assert set(carry) == set(passed.CARRY_SPEC)
         assert torch.equal(I, kept.step(obs, None))
     # a batch of another size starts fresh, with nothing to reset
-    I3, carry3 = passed.decide(_ahead([150.0] * 3), None, None)
+    I3, carry3 = passed.intervene(_ahead([150.0] * 3), None, None)
     assert I3.shape == (3,) and all(v.shape == (3,) for v in carry3.values())
     zeros = {k: torch.zeros(3, dtype=d) for k, d in passed.CARRY_SPEC.items()}
     if not isinstance(passed, RandomGate):  # its stream moved on
-        assert torch.equal(passed.decide(_ahead([150.0] * 3), None, zeros)[0], I3)
+        assert torch.equal(passed.intervene(_ahead([150.0] * 3), None, zeros)[0], I3)
     if passed.CARRY_SPEC:
         with pytest.raises(ValueError, match=r"must have shape \(3,\)"):
-            passed.decide(_ahead([150.0] * 3), None, carry)
+            passed.intervene(_ahead([150.0] * 3), None, carry)
+
+
+def test_the_switch_and_every_gate_decide_through_one_contract():
+    """Each decider answers ``decide(inputs, carry)`` with the decision its own rule gives
+    (the gates' ``intervene``, the switch's ``step``) and a reason; each reads only its part
+    of the inputs."""
+    obs = _ahead([100.0, 300.0, 900.0])
+    centers = torch.tensor([[0.5, 0.5], [0.9, 0.1], [float("nan"), float("nan")]])
+    inputs = DecisionInputs(observation=obs, pilot_center=centers, guardian_center=torch.full((3, 2), 0.5),
+                            pilot_valid=torch.tensor([True, True, False]))
+    gates = [TimeToCollisionGate(2.0, MAX_RANGE, 100.0), RandomGate(0.3, 1.0, dt=0.05, seed=[1, 2, 3]),
+             ConstantGate(0.25)]
+    for gate in gates:
+        assert isinstance(gate, Decider)
+        twin = type(gate).__new__(type(gate))
+        twin.__dict__.update(gate.__dict__)
+        carry = None
+        for _ in range(3):
+            decision = gate.decide(inputs, carry)
+            I, carry_twin = twin.intervene(obs, None, carry)
+            assert torch.equal(decision.intervention, I) and decision.carry.keys() == carry_twin.keys()
+            assert decision.reason.tolist() == [int(SwitchReason.GATE)] * 3
+            carry = decision.carry
+    switch = InterventionSwitch(SwitchConfig(d_f=0.2))
+    assert isinstance(switch, Decider)
+    decision = switch.decide(inputs, None)
+    out = switch.step(centers, torch.full((3, 2), 0.5), inputs.pilot_valid)
+    assert torch.equal(decision.intervention, out.intervention) and torch.equal(decision.reason, out.reason)
+    assert decision.intervention.tolist()[:2] == [0.0, 1.0]
+    with pytest.raises(ValueError, match="pilot_center and guardian_center"):
+        switch.decide(DecisionInputs(observation=obs), None)

@@ -461,9 +461,14 @@ def test_one_primer_per_state_key_f_R_under_its_own():
         for key, spec in primer.primers.items(True, True):
             assert key not in specs, f"{key} primed twice"
             specs[key] = spec
+    # the gate decides, so its state is carried and the switch's is not
     assert sorted(specs) == sorted(policy.carried_keys) == sorted([
-        "recurrent_state", "pilot_recurrent_state", "switch_intervention", "switch_dwell_left",
-        "switch_stale_steps", "gate_on", "gate_dwell_left"])
+        "recurrent_state", "pilot_recurrent_state", "gate_on", "gate_dwell_left"])
     assert specs["recurrent_state"].shape[-1] == p.guardian.state_size
     assert specs["pilot_recurrent_state"].shape[-1] == f_R.state_size == 12
-    assert specs["gate_on"].dtype == torch.bool and specs["switch_dwell_left"].dtype == torch.int64
+    assert specs["gate_on"].dtype == torch.bool and specs["gate_dwell_left"].dtype == torch.int64
+    # without a gate the switch's state is
+    plain = SharedAutonomyPolicy(p.guardian, p.attention, p.switch, p.qp)
+    assert plain.decider is p.switch and sorted(plain.carried_keys) == sorted([
+        "recurrent_state", "pilot_recurrent_state", "switch_intervention", "switch_dwell_left",
+        "switch_stale_steps"])

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from guardian_policy.coop import InterventionSwitch, SwitchConfig, SwitchReason
-from guardian_policy.coop.switch import SWITCH_CARRY_SPEC, initial_carry, restart_carry
+from guardian_policy.coop.decision import initial_carry, restart_carry
+from guardian_policy.coop.switch import SWITCH_CARRY_SPEC
 
 
 def _run(sw, distances, valid=None, ages=None):

@@ -4,13 +4,15 @@
 ``CooperativeQP`` blends ``u_R`` and ``u_G`` under the model's constraints; the linear
 models and the condensing helpers feed the QP. ``SharedAutonomyPolicy`` and
 ``SharedAutonomyWrapper`` run them with a guardian and a pilot; the baseline gates
-(:mod:`~guardian_policy.coop.gates`) decide ``I`` in the switch's place.
+(:mod:`~guardian_policy.coop.gates`) decide ``I`` in the switch's place, through the same
+contract (:mod:`~guardian_policy.coop.decision`).
 
 The QP's solver is the subpackage :mod:`~guardian_policy.coop.solver` (private); the
 linear models' offline identification is :mod:`guardian_policy.sysid`.
 """
 
 from guardian_policy.coop.attention_sources import GazeAttention, SaliencyAttention
+from guardian_policy.coop.decision import Decider, Decision, DecisionInputs
 from guardian_policy.coop.gym_wrapper import SharedAutonomyWrapper
 from guardian_policy.coop.linear_models import (
     LinearModel,
@@ -32,6 +34,9 @@ from guardian_policy.coop.switch import (
 
 __all__ = [
     "CooperativeQP",
+    "Decider",
+    "Decision",
+    "DecisionInputs",
     "GazeAttention",
     "SaliencyAttention",
     "SharedAutonomyPolicy",

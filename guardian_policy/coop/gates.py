@@ -13,33 +13,41 @@ same signal ``I`` from something else:
 - :class:`ConstantGate`: a fixed ``I``, which turns the cooperative QP into a fixed-weight
   linear blend (:func:`blend_to_intervention` gives the ``I`` of a blend).
 
-Every gate follows the switch's contract: its per-flight state, the *carry* (a dict of
-``(B,)`` tensors named by the gate's ``CARRY_SPEC``, all zeros at the start), is passed in
-and handed back, so :class:`~guardian_policy.coop.SharedAutonomyPolicy` carries it in the
-tensordict as it carries the recurrent state::
+Every gate is a decider as the switch is (:mod:`~guardian_policy.coop.decision`): its
+per-flight state, the *carry* (a dict of ``(B,)`` tensors named by the gate's
+``CARRY_SPEC``, all zeros at the start), is passed in and handed back, so
+:class:`~guardian_policy.coop.SharedAutonomyPolicy` carries it in the tensordict as it
+carries the recurrent state::
 
-    I, carry = gate.decide(observation, state, carry)   # (B, C, H, W), (B, S) or None,
-                                                        # carry or None -> (B,), carry
+    decision = gate.decide(inputs, carry)            # DecisionInputs, carry or None -> Decision
+    I, carry = gate.intervene(observation, state, carry)   # the same, from what a gate reads:
+                                                     # (B, C, H, W), (B, S) or None -> (B,), carry
 
-``I`` has the observation's dtype and device. For use on its own a gate also keeps a carry
-of its own: ``I = gate.step(observation, state)`` decides and keeps it, ``gate.reset(mask)``
-restarts the masked flights (the batch size is fixed by the first ``step``; ``reset()``
-without a mask frees it).
+``I`` has the observation's dtype and device; a decision's reason is ``SwitchReason.GATE``.
+For use on its own a gate also keeps a carry of its own: ``I = gate.step(observation,
+state)`` decides and keeps it, ``gate.reset(mask)`` restarts the masked flights (the batch
+size is fixed by the first ``step``; ``reset()`` without a mask frees it).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import torch
 
-from guardian_policy.coop.switch import check_carry, initial_carry, restart_carry
+from guardian_policy.coop.decision import (
+    Decision,
+    DecisionInputs,
+    check_carry,
+    initial_carry,
+    restart_carry,
+)
+from guardian_policy.coop.switch import SwitchReason
 from guardian_policy.utils.checks import check_range, check_tensor
 
 __all__ = [
     "ConstantGate",
-    "Gate",
     "ObstacleTimeToCollisionGate",
     "RandomGate",
     "TimeToCollisionGate",
@@ -52,21 +60,6 @@ __all__ = [
 #: Default half-angle (degrees) of the cone around the nose whose rays
 #: :class:`TimeToCollisionGate` watches; see its docstring for why.
 DEFAULT_CONE_DEG = 10.0
-
-
-@runtime_checkable
-class Gate(Protocol):
-    """What the experiment needs of an intervention gate."""
-
-    CARRY_SPEC: dict[str, torch.dtype]
-
-    def decide(self, observation: torch.Tensor, state: torch.Tensor | None,
-               carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]: ...
-
-    def reset(self, mask: torch.Tensor | None = None) -> None: ...
-
-    def step(self, observation: torch.Tensor, state: torch.Tensor | None = None
-             ) -> torch.Tensor: ...
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -97,11 +90,11 @@ def _check_mask(mask: torch.Tensor, batch_size: int | None) -> None:
 class _BatchedGate:
     """The carry contract shared by the gates, and the own carry of :meth:`step`.
 
-    Subclasses set ``CARRY_SPEC`` and implement :meth:`decide`.
+    Subclasses set ``CARRY_SPEC`` and implement :meth:`intervene`.
     """
 
     CARRY_SPEC: dict[str, torch.dtype] = {}
-    image: bool = True  # whether decide reads a (B, C, H, W) image or only the batch
+    image: bool = True  # whether intervene reads a (B, C, H, W) image or only the batch
 
     def __init__(self) -> None:
         self._carry: dict[str, torch.Tensor] | None = None
@@ -123,7 +116,7 @@ class _BatchedGate:
             self._carry = restart_carry(self._carry, mask)
 
     def step(self, observation: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
-        """:meth:`decide` on the gate's own carry, kept for the next call.
+        """:meth:`intervene` on the gate's own carry, kept for the next call.
 
         Returns:
             ``I`` ``(B,)``.
@@ -132,14 +125,21 @@ class _BatchedGate:
         if self._B is not None and B != self._B:
             raise ValueError(f"observation must have batch size {self._B} (the gate's carry); "
                              f"call reset() to change it. Got {B}.")
-        I, self._carry = self.decide(observation, state, self._carry)
+        I, self._carry = self.intervene(observation, state, self._carry)
         self._B = B
         return I
 
     __call__ = step
 
-    def decide(self, observation: torch.Tensor, state: torch.Tensor | None,
-               carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def decide(self, inputs: DecisionInputs, carry: dict[str, torch.Tensor] | None) -> Decision:
+        """:meth:`intervene` as a :class:`~guardian_policy.coop.decision.Decider` (from the
+        inputs' observation and state; the attention centers are not read)."""
+        I, carry = self.intervene(inputs.observation, inputs.state, carry)
+        reason = torch.full(I.shape, int(SwitchReason.GATE), dtype=torch.int64, device=I.device)
+        return Decision(I, reason, carry)
+
+    def intervene(self, observation: torch.Tensor, state: torch.Tensor | None,
+                  carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """One control step from ``carry`` (None: every flight starts); returns ``(I (B,), carry)``."""
         raise NotImplementedError
 
@@ -161,7 +161,7 @@ class _BatchedGate:
         """``carry`` checked, or the start when None."""
         if carry is None:
             return initial_carry(self.CARRY_SPEC, B, device)
-        check_carry(carry, self.CARRY_SPEC, B, f"what {type(self).__name__}.decide returned")
+        check_carry(carry, self.CARRY_SPEC, B, f"what {type(self).__name__}.intervene returned")
         return carry
 
 
@@ -357,8 +357,8 @@ class TimeToCollisionGate(_BatchedGate):
             self._windows[key] = (rows, cols)
         return self._windows[key]
 
-    def decide(self, observation: torch.Tensor, state: torch.Tensor | None,
-               carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def intervene(self, observation: torch.Tensor, state: torch.Tensor | None,
+                  carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Advance one control step.
 
         Args:
@@ -531,8 +531,8 @@ class ObstacleTimeToCollisionGate(TimeToCollisionGate):
 
     image = False
 
-    def decide(self, observation: torch.Tensor, state: torch.Tensor | None,
-               carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def intervene(self, observation: torch.Tensor, state: torch.Tensor | None,
+                  carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Advance one control step on the TTC of the last :meth:`observe`.
 
         Args:
@@ -622,8 +622,8 @@ class RandomGate(_BatchedGate):
     """``"on"``: the guardian flies (the chain's state; the random stream is the gate's)."""
     image = False
 
-    def decide(self, observation: torch.Tensor, state: torch.Tensor | None,
-               carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def intervene(self, observation: torch.Tensor, state: torch.Tensor | None,
+                  carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Advance one control step; ``observation`` gives only the batch size, dtype and
         device (any tensor with the batch first), ``state`` is checked and ignored.
 
@@ -667,8 +667,8 @@ class ConstantGate(_BatchedGate):
 
     image = False
 
-    def decide(self, observation: torch.Tensor, state: torch.Tensor | None,
-               carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def intervene(self, observation: torch.Tensor, state: torch.Tensor | None,
+                  carry: dict[str, torch.Tensor] | None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """``(B,)`` filled with ``value`` (``observation`` gives batch size, dtype, device);
         the carry is empty."""
         B = self._check_inputs(observation, state)

@@ -37,8 +37,9 @@ from guardian_policy.coop.attention_sources import (
     PILOT_VALID_KEY,
     restart_lost_state,
 )
+from guardian_policy.coop.decision import Decider, DecisionInputs, restart_carry
 from guardian_policy.coop.qp_layer import CooperativeQP
-from guardian_policy.coop.switch import SWITCH_CARRY_SPEC, InterventionSwitch, restart_carry
+from guardian_policy.coop.switch import InterventionSwitch, pilot_attention
 from guardian_policy.policies.modeling_guardian import (
     ACTION_KEY,
     CENTER_KEY,
@@ -56,8 +57,8 @@ FALLBACK_KEY = "pilot_fallback"
 GUARDIAN_FALLBACK_KEY = "guardian_fallback"
 REASON_KEY = "switch_reason"
 QP_STATE_KEY = "qp_state"
-SWITCH_CARRY_KEYS = {name: f"switch_{name}" for name in SWITCH_CARRY_SPEC}
-"""Where the policy carries the switch's state (:class:`InterventionSwitch`'s carry)."""
+SWITCH_CARRY_PREFIX = "switch_"
+"""The policy carries the switch's carry entry ``name`` under ``"switch_<name>"``."""
 GATE_CARRY_PREFIX = "gate_"
 """A baseline gate's carry entry ``name`` travels under ``"gate_<name>"``."""
 
@@ -150,13 +151,14 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         guardian: the guardian ``f_G``.
         attention: a :class:`GazeAttention` or :class:`SaliencyAttention` (any module writing
             ``"pilot_attention_center"`` and ``"pilot_attention_valid"``).
-        switch: the :class:`InterventionSwitch`.
+        switch: the :class:`InterventionSwitch`; its ``max_stale_s`` also says when the
+            pilot's attention counts as known for ``"attention_distance"``.
         qp: the :class:`CooperativeQP`.
-        gate: a baseline gate (:mod:`guardian_policy.coop.gates`: ``CARRY_SPEC`` and
-            ``decide(observation (B, C, H, W), state (B, S) or None, carry) -> (I (B,),
-            carry)``) that decides ``I`` instead of the attention switch; the switch still
-            runs, so ``"attention_distance"`` is logged. None: the paper's attention-gated
-            intervention.
+        gate: a baseline gate (:mod:`guardian_policy.coop.gates`, or any
+            :class:`~guardian_policy.coop.decision.Decider`) that decides ``I`` in the
+            switch's place; None: the switch, the paper's attention-gated intervention. The
+            policy asks exactly one of them, :attr:`decider`, and carries its state under
+            ``"switch_<name>"`` (the switch) or ``"gate_<name>"`` (a gate).
 
     Examples:
         >>> import torch
@@ -186,19 +188,20 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
             raise TypeError(f"qp must be a CooperativeQP. Got {type(qp).__name__}.")
         if qp.m != guardian.config.action_dim:
             raise ValueError(f"qp must have m = guardian action_dim = {guardian.config.action_dim}. Got m = {qp.m}.")
-        if gate is not None and not (callable(getattr(gate, "decide", None))
-                                     and isinstance(getattr(gate, "CARRY_SPEC", None), dict)):
-            raise TypeError(f"gate must have CARRY_SPEC and decide(observation, state, carry) "
-                            f"(see guardian_policy.coop.gates). Got {type(gate).__name__}.")
+        if gate is not None and not (isinstance(gate, Decider) and isinstance(gate.CARRY_SPEC, dict)):
+            raise TypeError(f"gate must be a Decider: CARRY_SPEC and decide(inputs, carry) -> Decision "
+                            f"(see guardian_policy.coop.decision). Got {type(gate).__name__}.")
         self.guardian, self.attention, self.switch, self.qp, self.gate = guardian, attention, switch, qp, gate
+        self.decider: Decider = switch if gate is None else gate
+        """Who decides ``I``: the gate where given, else the switch."""
         cfg = guardian.config
         self.register_buffer("u_low", torch.tensor(cfg.action_low), persistent=False)
         self.register_buffer("u_high", torch.tensor(cfg.action_high), persistent=False)
-        gate_spec = {} if gate is None else gate.CARRY_SPEC
-        self._gate_keys = {name: GATE_CARRY_PREFIX + name for name in gate_spec}
+        spec = self.decider.CARRY_SPEC
+        prefix = SWITCH_CARRY_PREFIX if gate is None else GATE_CARRY_PREFIX
+        self._decider_keys = {name: prefix + name for name in spec}
         # (key, dtype) of each (*B, 1) decision state
-        self._carry_specs = {**{k: SWITCH_CARRY_SPEC[n] for n, k in SWITCH_CARRY_KEYS.items()},
-                             **{k: gate_spec[n] for n, k in self._gate_keys.items()}}
+        self._carry_specs = {k: spec[n] for n, k in self._decider_keys.items()}
         self.decision_state = DecisionState(self._carry_specs)
         pilot_state = [PILOT_STATE_KEY] if PILOT_STATE_KEY in attention.in_keys else []
         self.carried_keys: list[str] = [STATE_KEY, *pilot_state, *self._carry_specs]
@@ -327,21 +330,19 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         is_init = td.get(IS_INIT_KEY, None)
         restart = None if is_init is None else is_init.reshape(-1).bool()
         age = td.get(PILOT_AGE_KEY, None)
-        carry = self._read_carry(td, SWITCH_CARRY_KEYS, restart)
-        if carry is not None:
-            carry["intervention"] = carry["intervention"].to(c_G.dtype)
-        sw = self.switch.step(td.get(PILOT_CENTER_KEY).to(c_G.dtype), c_G,
-                              td.get(PILOT_VALID_KEY).reshape(-1),
-                              None if age is None else age.reshape(-1), carry)
-        self._write_carry(td, SWITCH_CARRY_KEYS, sw.carry)
-        decided = sw.intervention
-        if self.gate is not None:
-            cfg = self.guardian.config
-            vec = td.get(cfg.state_key, None)
-            I_gate, gate_carry = self.gate.decide(td.get(cfg.observation_key), vec,
-                                                  self._read_carry(td, self._gate_keys, restart))
-            self._write_carry(td, self._gate_keys, gate_carry)
-            decided = I_gate.to(decided).reshape(decided.shape)
+        age = None if age is None else age.reshape(-1)
+        pilot_center, pilot_valid = td.get(PILOT_CENTER_KEY).to(c_G.dtype), td.get(PILOT_VALID_KEY).reshape(-1)
+        _, _, distance = pilot_attention(pilot_center, c_G, pilot_valid, age, self.switch.config.max_stale_s)
+        carry = self._read_carry(td, self._decider_keys, restart)
+        if carry is not None:  # a held soft decision is compared in the centers' dtype
+            carry = {k: v.to(c_G.dtype) if v.is_floating_point() else v for k, v in carry.items()}
+        cfg = self.guardian.config
+        inputs = DecisionInputs(observation=td.get(cfg.observation_key), state=td.get(cfg.state_key, None),
+                                pilot_center=pilot_center, guardian_center=c_G, pilot_valid=pilot_valid,
+                                pilot_age=age)
+        decision = self.decider.decide(inputs, carry)
+        self._write_carry(td, self._decider_keys, decision.carry)
+        decided = decision.intervention.to(c_G.dtype).reshape(-1)
         u_G_safe = u_G.detach()
         if u_R is None:
             fallback = torch.ones(td.shape[0], dtype=torch.bool, device=u_G.device)
@@ -369,10 +370,10 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         td.set(PILOT_ACTION_KEY, u_R)
         td.set(ACTION_KEY, result.action)
         td.set(INTERVENTION_KEY, intervention)
-        td.set(DISTANCE_KEY, sw.distance)
+        td.set(DISTANCE_KEY, distance)
         td.set(FALLBACK_KEY, fallback)
         td.set(GUARDIAN_FALLBACK_KEY, guardian_fallback)
-        td.set(REASON_KEY, sw.reason)
+        td.set(REASON_KEY, decision.reason)
         td.set(QP_STATUS_KEY, TensorDict(result.status._asdict(), td.batch_size))
         out = td.reshape(shape) if len(shape) else td.squeeze(0)
         if out is not tensordict:

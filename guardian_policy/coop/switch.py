@@ -44,6 +44,7 @@ from typing import NamedTuple
 import torch
 
 from guardian_policy.attention.centers import attention_distance
+from guardian_policy.coop.decision import Decision, DecisionInputs, check_carry, initial_carry
 from guardian_policy.utils.checks import check_real, check_tensor
 
 STALE_RULES = ("hand_over", "hold")
@@ -58,6 +59,7 @@ class SwitchReason(enum.IntEnum):
     DWELL = 2  # a flip was due but the minimum dwell holds the previous decision
     STALE_HOLD = 3  # pilot attention missing (or old, with stale="hold"), last decision held
     STALE_TIMEOUT = 4  # attention missing, or its sample aged, beyond max_stale_s: guardian
+    GATE = 5  # a baseline gate decided (coop.gates), not the attention rule
 
 
 @dataclass
@@ -158,44 +160,6 @@ SWITCH_CARRY_SPEC: dict[str, torch.dtype] = {
 }
 
 
-def initial_carry(spec: dict[str, torch.dtype], batch: int, device: torch.device | str = "cpu",
-                  dtypes: dict[str, torch.dtype] | None = None) -> dict[str, torch.Tensor]:
-    """The start of a rule whose carry is ``spec``: zeros ``(batch,)`` per entry.
-
-    Args:
-        spec: name -> dtype of each per-flight tensor (``SWITCH_CARRY_SPEC``, a gate's
-            ``CARRY_SPEC``).
-        batch: number of flights ``B``.
-        device: where the tensors live.
-        dtypes: dtypes that replace the spec's for some names.
-    """
-    dtypes = {**spec, **(dtypes or {})}
-    return {k: torch.zeros(batch, dtype=dtypes[k], device=device) for k in spec}
-
-
-def restart_carry(carry: dict[str, torch.Tensor], mask: torch.Tensor) -> dict[str, torch.Tensor]:
-    """``carry`` with the flights where ``mask`` ``(B,)`` is True back at the start (zeros)."""
-    return {k: torch.where(mask.to(v.device), torch.zeros_like(v), v) for k, v in carry.items()}
-
-
-def check_carry(carry: object, spec: dict[str, torch.dtype], batch: int, what: str) -> None:
-    """Raise unless ``carry`` is a dict with exactly ``spec``'s names, each ``(batch,)``.
-
-    Args:
-        carry: what a caller handed back.
-        spec: name -> dtype of the rule's carry.
-        batch: the step's number of flights ``B``.
-        what: where a valid carry comes from, for the message.
-    """
-    if not isinstance(carry, dict) or set(carry) != set(spec):
-        got = sorted(carry) if isinstance(carry, dict) else type(carry).__name__
-        raise ValueError(f"carry must be a dict with {sorted(spec)} ({what}) or None. Got {got}.")
-    for k, v in carry.items():
-        if not isinstance(v, torch.Tensor) or tuple(v.shape) != (batch,):
-            got = tuple(v.shape) if isinstance(v, torch.Tensor) else type(v).__name__
-            raise ValueError(f"carry[{k!r}] must have shape ({batch},), one entry a flight. Got {got}.")
-
-
 class InterventionSwitch:
     """Batched intervention switch; its per-flight state (the carry) is passed in and handed back.
 
@@ -260,37 +224,16 @@ class InterventionSwitch:
             A ``SwitchOutput`` whose ``carry`` goes to the next step; ``intervention`` keeps
             the gradient of the centers in soft mode.
         """
-        check_tensor("pilot_center", pilot_center, ndim=2, shape=(2,), finite=False)
-        check_tensor("guardian_center", guardian_center, ndim=2, shape=(2,))
+        valid, too_old, distance = pilot_attention(pilot_center, guardian_center, pilot_valid, pilot_age,
+                                                   self.config.max_stale_s)
         B = pilot_center.shape[0]
-        if guardian_center.shape[0] != B:
-            raise ValueError(f"guardian_center must have shape ({B}, 2). "
-                             f"Got shape {tuple(guardian_center.shape)}.")
-        valid = torch.isfinite(pilot_center).all(-1)
-        if pilot_valid is not None:
-            check_tensor("pilot_valid", pilot_valid, ndim=1, floating=False)
-            if pilot_valid.dtype != torch.bool or pilot_valid.shape[0] != B:
-                raise ValueError(f"pilot_valid must be a bool tensor of shape ({B},). "
-                                 f"Got {pilot_valid.dtype} of shape {tuple(pilot_valid.shape)}.")
-            valid = valid & pilot_valid.to(valid.device)
-        too_old = None
-        if pilot_age is not None:
-            check_tensor("pilot_age", pilot_age, ndim=1, finite=False)
-            if pilot_age.shape[0] != B:
-                raise ValueError(f"pilot_age must have shape ({B},). Got shape {tuple(pilot_age.shape)}.")
-            # NaN compares False: an unknown age is as untrustworthy as an old one; the slack
-            # absorbs the rounding of ages computed from sums of dt
-            too_old = ~(pilot_age.to(valid.device) <= self.config.max_stale_s + 1e-9)
-            valid = valid & ~too_old
         if carry is None:
             carry = initial_carry(SWITCH_CARRY_SPEC, B, pilot_center.device,
                                   {"intervention": pilot_center.dtype})
         else:
             check_carry(carry, SWITCH_CARRY_SPEC, B, "a SwitchOutput.carry")
         cfg = self.config
-        safe_R = torch.where(valid.unsqueeze(-1), pilot_center, guardian_center)
-        d = attention_distance(safe_R, guardian_center)  # 0 where invalid, masked below
-        distance = torch.where(valid, d, torch.full_like(d, float("nan")))
+        d = torch.where(valid, distance, torch.zeros_like(distance))  # 0 where invalid, masked below
         stale_steps = torch.where(valid, torch.zeros_like(carry["stale_steps"]), carry["stale_steps"] + 1)
         timeout = stale_steps > cfg.stale_steps
         if too_old is not None:
@@ -326,3 +269,57 @@ class InterventionSwitch:
         return SwitchOutput(intervention=I, distance=distance, stale=~valid, reason=reason, carry=nxt)
 
     __call__ = step
+
+    def decide(self, inputs: DecisionInputs, carry: dict[str, torch.Tensor] | None) -> Decision:
+        """:meth:`step` as a :class:`~guardian_policy.coop.decision.Decider`: from the inputs'
+        centers, validity and age (the observation and state are not read)."""
+        if inputs.pilot_center is None or inputs.guardian_center is None:
+            raise ValueError("inputs must hold pilot_center and guardian_center: the switch decides from them.")
+        out = self.step(inputs.pilot_center, inputs.guardian_center, inputs.pilot_valid, inputs.pilot_age, carry)
+        return Decision(out.intervention, out.reason, out.carry)
+
+
+def pilot_attention(pilot_center: torch.Tensor, guardian_center: torch.Tensor,
+                    pilot_valid: torch.Tensor | None, pilot_age: torch.Tensor | None, max_stale_s: float
+                    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """Where the pilot's attention is known this step, and its distance from the guardian's.
+
+    Known: a finite center, ``pilot_valid`` (where given) and an age of at most
+    ``max_stale_s`` (where given; NaN: unknown).
+
+    Args:
+        pilot_center: ``d_R`` ``(B, 2)``; NaN rows mean missing attention.
+        guardian_center: ``d_G`` ``(B, 2)``, finite.
+        pilot_valid: ``(B,)`` bool or None.
+        pilot_age: ``(B,)`` seconds or None.
+        max_stale_s: the oldest usable sample (s).
+
+    Returns:
+        ``(valid (B,) bool, too_old (B,) bool or None without ages, distance (B,))``, the
+        distance ``||d_R - d_G||`` NaN where the attention is unknown.
+    """
+    check_tensor("pilot_center", pilot_center, ndim=2, shape=(2,), finite=False)
+    check_tensor("guardian_center", guardian_center, ndim=2, shape=(2,))
+    B = pilot_center.shape[0]
+    if guardian_center.shape[0] != B:
+        raise ValueError(f"guardian_center must have shape ({B}, 2). "
+                         f"Got shape {tuple(guardian_center.shape)}.")
+    valid = torch.isfinite(pilot_center).all(-1)
+    if pilot_valid is not None:
+        check_tensor("pilot_valid", pilot_valid, ndim=1, floating=False)
+        if pilot_valid.dtype != torch.bool or pilot_valid.shape[0] != B:
+            raise ValueError(f"pilot_valid must be a bool tensor of shape ({B},). "
+                             f"Got {pilot_valid.dtype} of shape {tuple(pilot_valid.shape)}.")
+        valid = valid & pilot_valid.to(valid.device)
+    too_old = None
+    if pilot_age is not None:
+        check_tensor("pilot_age", pilot_age, ndim=1, finite=False)
+        if pilot_age.shape[0] != B:
+            raise ValueError(f"pilot_age must have shape ({B},). Got shape {tuple(pilot_age.shape)}.")
+        # NaN compares False: an unknown age is as untrustworthy as an old one; the slack
+        # absorbs the rounding of ages computed from sums of dt
+        too_old = ~(pilot_age.to(valid.device) <= max_stale_s + 1e-9)
+        valid = valid & ~too_old
+    safe_R = torch.where(valid.unsqueeze(-1), pilot_center, guardian_center)
+    d = attention_distance(safe_R, guardian_center)
+    return valid, too_old, torch.where(valid, d, torch.full_like(d, float("nan")))
