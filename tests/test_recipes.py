@@ -64,7 +64,8 @@ def test_the_seeds_table_and_the_reserved_ranges_agree():
 
     table = _seed_table()
     assert len(table) >= 12
-    for env in registered_envs().values():
+    # the package's own envs (a test may have registered one of a user's beside them)
+    for env in [e for e in registered_envs().values() if e.env_id.startswith("guardian_policy/")]:
         reserved = {(first, last) for first, last, _ in env.reserved_seeds}
         for first, last, use in env.reserved_seeds:
             assert any(r[:2] == (first, last) and r[2].startswith(f"{env.name} {use}")

@@ -16,7 +16,9 @@ from pathlib import Path
 
 import gymnasium as gym
 
-ENVS = {"canyon": "guardian_policy/CanyonRun-v0"}
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID, IMAGE_KEY
+
+ENVS = {"canyon": CANYON_RUN_ID}
 KEYS = {"left", "right", "up", "down"}
 
 
@@ -62,7 +64,7 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
     pygame.init()
     from guardian_policy.apps.hud import HUD
 
-    obs_hw = env.observation_space["raycast"].shape[1:]
+    obs_hw = env.observation_space[IMAGE_KEY].shape[1:]
     hud = HUD(obs_hw, scale=scale, chase_size=(480, 360) if chase else None)
     screen = pygame.display.set_mode(hud.size)
     pygame.display.set_caption("guardian-policy play")
@@ -120,7 +122,7 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
             done = terminated or truncated
             text = (f"t {steps * dt:5.1f}s  reward {total:.4f}  waypoints {info.get('waypoints_caught', 0)}"
                     f"  d {sa['attention_distance']:.2f}")
-            hud.draw(screen, prev_obs["raycast"], sa, text, env.render() if chase else None)
+            hud.draw(screen, prev_obs[IMAGE_KEY], sa, text, env.render() if chase else None)
             pygame.display.flip()
             if realtime:
                 wait = steps * dt - (time.perf_counter() - clock_start)

@@ -21,19 +21,24 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
-from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY, NestedKey
+from guardian_policy.keys import (
+    CENTER_KEY,
+    IS_INIT_KEY,
+    PILOT_AGE_KEY,
+    PILOT_CENTER_KEY,
+    PILOT_GAZE_AGE_KEY,
+    PILOT_GAZE_KEY,
+    PILOT_SALIENCY_KEY,
+    PILOT_STATE_KEY,
+    PILOT_VALID_KEY,
+    RECURRENT_STATE_KEY,
+    SALIENCY_KEY,
+)
+from guardian_policy.policies.modeling_guardian import GuardianPolicy
+from guardian_policy.policies.recurrent import NestedKey
 
-PILOT_CENTER_KEY = "pilot_attention_center"
-PILOT_VALID_KEY = "pilot_attention_valid"
-PILOT_GAZE_KEY = "pilot_gaze"
-PILOT_GAZE_AGE_KEY = "pilot_gaze_age"
-PILOT_AGE_KEY = "pilot_attention_age"
-PILOT_STATE_KEY = "pilot_recurrent_state"
-PILOT_SALIENCY_KEY = "pilot_saliency"
 
-
-def restart_lost_state(tensordict: TensorDictBase, key: NestedKey = STATE_KEY) -> torch.Tensor | None:
+def restart_lost_state(tensordict: TensorDictBase, key: NestedKey = RECURRENT_STATE_KEY) -> torch.Tensor | None:
     """Replace non-finite rows of the recurrent state ``(*B, S)`` under ``key`` by the start
     state (zeros).
 

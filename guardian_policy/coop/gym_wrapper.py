@@ -52,30 +52,29 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from guardian_policy.coop.attention_sources import (
-    PILOT_AGE_KEY,
-    PILOT_CENTER_KEY,
-    PILOT_GAZE_AGE_KEY,
-    PILOT_GAZE_KEY,
-    GazeAttention,
-    SaliencyAttention,
-)
+from guardian_policy.coop.attention_sources import GazeAttention, SaliencyAttention
 from guardian_policy.coop.qp_layer import CooperativeQP, default_qp
-from guardian_policy.coop.shared_autonomy import (
+from guardian_policy.coop.shared_autonomy import SharedAutonomyPolicy
+from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig, SwitchReason
+from guardian_policy.keys import (
+    CENTER_KEY,
     DISTANCE_KEY,
     FALLBACK_KEY,
     GUARDIAN_ACTION_KEY,
     GUARDIAN_FALLBACK_KEY,
     INTERVENTION_KEY,
+    IS_INIT_KEY,
     PILOT_ACTION_KEY,
+    PILOT_AGE_KEY,
+    PILOT_CENTER_KEY,
+    PILOT_GAZE_AGE_KEY,
+    PILOT_GAZE_KEY,
     QP_STATE_KEY,
     QP_STATUS_KEY,
     REASON_KEY,
-    SharedAutonomyPolicy,
+    SALIENCY_KEY,
 )
-from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig, SwitchReason
-from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
-from guardian_policy.policies.recurrent import IS_INIT_KEY
+from guardian_policy.policies.modeling_guardian import GuardianPolicy
 
 
 class SharedAutonomyWrapper(gym.Wrapper):

@@ -30,37 +30,34 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from guardian_policy.coop.attention_sources import (
+from guardian_policy.coop.attention_sources import restart_lost_state
+from guardian_policy.coop.decision import Decider, DecisionInputs, restart_carry
+from guardian_policy.coop.qp_layer import CooperativeQP
+from guardian_policy.coop.switch import InterventionSwitch, pilot_attention
+from guardian_policy.keys import (
+    ACTION_KEY,
+    CENTER_KEY,
+    DISTANCE_KEY,
+    FALLBACK_KEY,
+    GATE_CARRY_PREFIX,
+    GUARDIAN_ACTION_KEY,
+    GUARDIAN_FALLBACK_KEY,
+    INTERVENTION_KEY,
+    IS_INIT_KEY,
+    PILOT_ACTION_KEY,
     PILOT_AGE_KEY,
     PILOT_CENTER_KEY,
     PILOT_STATE_KEY,
     PILOT_VALID_KEY,
-    restart_lost_state,
-)
-from guardian_policy.coop.decision import Decider, DecisionInputs, restart_carry
-from guardian_policy.coop.qp_layer import CooperativeQP
-from guardian_policy.coop.switch import InterventionSwitch, pilot_attention
-from guardian_policy.policies.modeling_guardian import (
-    ACTION_KEY,
-    CENTER_KEY,
+    QP_STATE_KEY,
+    QP_STATUS_KEY,
+    REASON_KEY,
+    RECURRENT_STATE_KEY,
     SALIENCY_KEY,
-    GuardianPolicy,
+    SWITCH_CARRY_PREFIX,
 )
-from guardian_policy.policies.recurrent import IS_INIT_KEY, STATE_KEY, resolve_recurrent_mode
-
-PILOT_ACTION_KEY = "pilot_action"
-GUARDIAN_ACTION_KEY = "guardian_action"
-INTERVENTION_KEY = "intervention"
-DISTANCE_KEY = "attention_distance"
-QP_STATUS_KEY = "qp_status"
-FALLBACK_KEY = "pilot_fallback"
-GUARDIAN_FALLBACK_KEY = "guardian_fallback"
-REASON_KEY = "switch_reason"
-QP_STATE_KEY = "qp_state"
-SWITCH_CARRY_PREFIX = "switch_"
-"""The policy carries the switch's carry entry ``name`` under ``"switch_<name>"``."""
-GATE_CARRY_PREFIX = "gate_"
-"""A baseline gate's carry entry ``name`` travels under ``"gate_<name>"``."""
+from guardian_policy.policies.modeling_guardian import GuardianPolicy
+from guardian_policy.policies.recurrent import resolve_recurrent_mode
 
 
 class DecisionState(torch.nn.Module):
@@ -204,9 +201,9 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         self._carry_specs = {k: spec[n] for n, k in self._decider_keys.items()}
         self.decision_state = DecisionState(self._carry_specs)
         pilot_state = [PILOT_STATE_KEY] if PILOT_STATE_KEY in attention.in_keys else []
-        self.carried_keys: list[str] = [STATE_KEY, *pilot_state, *self._carry_specs]
+        self.carried_keys: list[str] = [RECURRENT_STATE_KEY, *pilot_state, *self._carry_specs]
         """Every state key the policy reads and writes to ``("next", key)``."""
-        own = [cfg.observation_key, *([cfg.state_key] if cfg.state_indices else []), STATE_KEY, IS_INIT_KEY]
+        own = [cfg.observation_key, *([cfg.state_key] if cfg.state_indices else []), RECURRENT_STATE_KEY, IS_INIT_KEY]
         self.in_keys = [*own, PILOT_ACTION_KEY, *[k for k in attention.in_keys if k not in own],
                         *self._carry_specs, *([QP_STATE_KEY] if qp.has_model else [])]
         self.out_keys = [ACTION_KEY, GUARDIAN_ACTION_KEY, INTERVENTION_KEY, DISTANCE_KEY,

@@ -7,6 +7,7 @@ from typing import Any
 
 from guardian_policy.data.augment import AugmentConfig
 from guardian_policy.data.video import DEFAULT_VCODEC
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.envs.spec import find_env_spec
 
 
@@ -14,7 +15,7 @@ from guardian_policy.envs.spec import find_env_spec
 class EnvConfig:
     """Which env is flown."""
 
-    id: str = "guardian_policy/CanyonRun-v0"
+    id: str = CANYON_RUN_ID
     """Registered gymnasium id; a ``module:id`` imports ``module`` first, so only trusted modules
     are accepted (:mod:`guardian_policy.utils.env_ids`)."""
     kwargs: dict[str, Any] = field(default_factory=dict)

@@ -35,12 +35,10 @@ from tensordict.utils import unravel_key
 from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, Transform, TransformedEnv
 from torchrl.envs.libs.gym import GymEnv
 
-#: Where the guardian reads its image (``GuardianConfig.observation_key``'s default).
-OBSERVATION_KEY = "observation"
-#: Where the guardian reads the env's state vector (``GuardianConfig.state_key``'s default).
-STATE_KEY = "state"
-_GYM_STATE = "state"  # the Dict entry GymEnv renames
-_GYM_RENAMED = "observation"  # ... to this
+from guardian_policy.keys import ENV_STATE_KEY, OBSERVATION_KEY
+
+_GYM_STATE = ENV_STATE_KEY  # the Dict entry GymEnv renames
+_GYM_RENAMED = "observation"  # ... to this (TorchRL's name for a lone state vector)
 
 
 class CarriedStateCheck(Transform):
@@ -125,7 +123,7 @@ def torchrl_env(
     transforms: Sequence[Transform] = (),
     image_key: str | None = None,
     observation_key: str = OBSERVATION_KEY,
-    state_key: str = STATE_KEY,
+    state_key: str = ENV_STATE_KEY,
     check_carried_state: bool = True,
     gym_env_kwargs: dict[str, Any] | None = None,
     **env_kwargs: Any,

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from guardian_policy.attention.analysis import mass_near, saliency_entropy, stability_under_noise
+from guardian_policy.envs.canyon.spec import IMAGE_KEY
 from guardian_policy.experiment.config import ExperimentConfig
 from guardian_policy.experiment.stats import (
     bootstrap_ci,
@@ -53,9 +54,9 @@ def collect_frames(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
             expert.reset(int(seed))
             k, done = 0, False
             while not done:
-                if 0 < int((obs["raycast"][1] > 0.5).sum()) <= a.max_waypoint_px:
+                if 0 < int((obs[IMAGE_KEY][1] > 0.5).sum()) <= a.max_waypoint_px:
                     if k % a.every == 0:
-                        images.append(obs["raycast"].copy())
+                        images.append(obs[IMAGE_KEY].copy())
                         states.append(obs["state"].copy())
                     k += 1
                 obs, _, term, trunc, info = env.step(expert.act(obs, info))

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.experiment.summary import CONDITIONS
 
 
@@ -134,7 +135,7 @@ class ExperimentConfig:
     protocol (10 rounds).
     """
 
-    env_id: str = "guardian_policy/CanyonRun-v0"
+    env_id: str = CANYON_RUN_ID
     env_kwargs: dict[str, Any] = field(
         default_factory=lambda: {"mode": "regular", "aircraft": "f16", "control_rate": 20.0}
     )

@@ -43,11 +43,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from guardian_policy.coop.attention_sources import (
-    PILOT_GAZE_KEY,
-    GazeAttention,
-    SaliencyAttention,
-)
+from guardian_policy.coop.attention_sources import GazeAttention, SaliencyAttention
 from guardian_policy.coop.gates import (
     ConstantGate,
     ObstacleTimeToCollisionGate,
@@ -56,20 +52,23 @@ from guardian_policy.coop.gates import (
     blend_to_intervention,
 )
 from guardian_policy.coop.qp_layer import default_qp
-from guardian_policy.coop.shared_autonomy import (
-    DISTANCE_KEY,
-    FALLBACK_KEY,
-    GUARDIAN_ACTION_KEY,
-    INTERVENTION_KEY,
-    PILOT_ACTION_KEY,
-    SharedAutonomyPolicy,
-)
+from guardian_policy.coop.shared_autonomy import SharedAutonomyPolicy
 from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig
 from guardian_policy.envs.spec import EnvSpec
 from guardian_policy.experiment.config import ExperimentConfig
 from guardian_policy.experiment.envs import experiment_env, record_fields
-from guardian_policy.policies.modeling_guardian import CENTER_KEY, SALIENCY_KEY, GuardianPolicy
-from guardian_policy.policies.recurrent import IS_INIT_KEY
+from guardian_policy.keys import (
+    CENTER_KEY,
+    DISTANCE_KEY,
+    FALLBACK_KEY,
+    GUARDIAN_ACTION_KEY,
+    INTERVENTION_KEY,
+    IS_INIT_KEY,
+    PILOT_ACTION_KEY,
+    PILOT_GAZE_KEY,
+    SALIENCY_KEY,
+)
+from guardian_policy.policies.modeling_guardian import GuardianPolicy
 
 NO_PROFILE = "-"
 """Profile field of the guardian flying alone."""
@@ -332,7 +331,7 @@ def _finish_trace(ep: _Episode) -> dict:
 
 
 def _video_step(td: TensorDict, i: int, image: np.ndarray, inter: float, env: Any, t: float, cell: Cell) -> dict:
-    from guardian_policy.coop.attention_sources import PILOT_CENTER_KEY
+    from guardian_policy.keys import PILOT_CENTER_KEY
 
     chase = env.render() if env.unwrapped.render_mode == "rgb_array" else None
     return {

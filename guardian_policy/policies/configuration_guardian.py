@@ -7,6 +7,7 @@ import math
 import numbers
 from dataclasses import dataclass, field
 
+from guardian_policy.keys import ENV_STATE_KEY, OBSERVATION_KEY
 from guardian_policy.policies.action_heads import ACTION_HEADS
 from guardian_policy.policies.backbone import PRESETS
 from guardian_policy.policies.recurrent import CFC_MODES
@@ -72,7 +73,7 @@ class GuardianConfig:
     # --- inputs ---
     image_shape: tuple[int, int, int] = (3, 19, 33)
     """Observation shape (C, H, W), float in [0, 1]."""
-    observation_key: str = "observation"
+    observation_key: str = OBSERVATION_KEY
     """TensorDict key of the image."""
     fps: float = 20.0
     """Control rate; ``dt = 1 / fps`` is the elapsed time fed to the CfC when the input has no ``dt``."""
@@ -80,7 +81,7 @@ class GuardianConfig:
     """Entries of the env's state vector (TensorDict key ``state_key``) fed to the recurrent head
     beside the image features. Empty: the image alone, as in the paper. The canyon recipes give
     the aircraft's own instruments (air data and attitude), never its place in the canyon."""
-    state_key: str = "state"
+    state_key: str = ENV_STATE_KEY
     """TensorDict key of the env's state vector, read only when ``state_indices`` is set."""
 
     # --- backbone ---

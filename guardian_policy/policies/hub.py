@@ -15,6 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
+
 HUB_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*/[A-Za-z0-9][A-Za-z0-9_.\-]*")
 """What a Hub model id may be: ``org/name``, exactly one ``/`` (``..`` is refused apart)."""
 MODEL_CARD_NAME = "README.md"
@@ -126,7 +128,7 @@ def _cache_entry(cache: Path, repo_id: str, revision: str | None) -> str:
 
 SUMMARY_NAME = "training_summary.json"
 """A shipped policy's training record: its commands, data and held-out evaluation."""
-DEFAULT_TEST_ENV = "guardian_policy/CanyonRun-v0"
+DEFAULT_TEST_ENV = CANYON_RUN_ID
 """The env the evaluation CLI flies when a summary names none (its own default)."""
 ROLES = {
     "canyon_cfc": "the guardian `f_G` of the shared-autonomy system: a CfC network that flies "

@@ -21,14 +21,19 @@ from tensordict.nn import TensorDictModuleBase
 
 from guardian_policy.attention.centers import weighted_center
 from guardian_policy.attention.visual_backprop import vbp_unchecked
+from guardian_policy.keys import (
+    ACTION_KEY,
+    CENTER_KEY,
+    IS_INIT_KEY,
+    RECURRENT_STATE_KEY,
+    SALIENCY_KEY,
+)
 from guardian_policy.policies import hub
 from guardian_policy.policies.action_heads import build_action_head
 from guardian_policy.policies.backbone import ConvBackbone
 from guardian_policy.policies.configuration_guardian import GuardianConfig
 from guardian_policy.policies.hub import MODEL_CARD_NAME, check_hub_id, hub_snapshot, is_hub_id
 from guardian_policy.policies.recurrent import (
-    IS_INIT_KEY,
-    STATE_KEY,
     CfCCore,
     LSTMCore,
     NestedKey,
@@ -41,9 +46,6 @@ from guardian_policy.policies.recurrent import (
 from guardian_policy.utils.checks import check_tensor
 from guardian_policy.utils.files import file_sha256, read_json
 
-ACTION_KEY = "action"
-SALIENCY_KEY = "saliency"
-CENTER_KEY = "attention_center"
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 PICKLE_SUFFIXES = (".pt", ".pth", ".bin", ".ckpt", ".pkl", ".pickle")
@@ -129,7 +131,7 @@ class GuardianPolicy(TensorDictModuleBase):
         *,
         write_saliency: bool = True,
         default_recurrent_mode: bool | None = None,
-        recurrent_state_key: NestedKey = STATE_KEY,
+        recurrent_state_key: NestedKey = RECURRENT_STATE_KEY,
     ) -> None:
         super().__init__()
         if not isinstance(config, GuardianConfig):

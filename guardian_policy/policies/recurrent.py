@@ -29,13 +29,11 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.modules import recurrent_mode as _global_recurrent_mode
 
+from guardian_policy.keys import DT_KEY, IS_INIT_KEY, RECURRENT_STATE_KEY
 from guardian_policy.utils.checks import check_range, check_tensor
 
 NestedKey = str | tuple[str, ...]
 
-STATE_KEY = "recurrent_state"
-IS_INIT_KEY = "is_init"
-DT_KEY = "dt"
 CFC_MODES = ("default", "no_gate", "pure")
 
 
@@ -189,7 +187,7 @@ def read_sequence(
     feature_shape: Sequence[int | None],
     default_dt: float,
     check: bool = True,
-    state_key: NestedKey = STATE_KEY,
+    state_key: NestedKey = RECURRENT_STATE_KEY,
 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None, torch.Tensor, torch.Size]:
     """Read ``key``, the state (under ``state_key``), ``is_init`` and ``dt`` from a tensordict
     as (B, T, ...) tensors.
@@ -243,7 +241,7 @@ def write_sequence(tensor: torch.Tensor, batch_shape: torch.Size) -> torch.Tenso
     return tensor.reshape(*batch_shape, *tensor.shape[2:])
 
 
-def state_primer(state_size: int, key: NestedKey = STATE_KEY):
+def state_primer(state_size: int, key: NestedKey = RECURRENT_STATE_KEY):
     """A :class:`torchrl.envs.TensorDictPrimer` that adds a zero state of ``state_size`` to the env."""
     from torchrl.data import Unbounded
     from torchrl.envs.transforms import TensorDictPrimer
@@ -264,8 +262,8 @@ class RecurrentModule(TensorDictModuleBase):
         default_recurrent_mode: mode used outside a ``set_recurrent_mode`` context.
     """
 
-    DEFAULT_IN_KEYS: list[NestedKey] = ["embed", STATE_KEY, IS_INIT_KEY]
-    DEFAULT_OUT_KEYS: list[NestedKey] = ["features", ("next", STATE_KEY)]
+    DEFAULT_IN_KEYS: list[NestedKey] = ["embed", RECURRENT_STATE_KEY, IS_INIT_KEY]
+    DEFAULT_OUT_KEYS: list[NestedKey] = ["features", ("next", RECURRENT_STATE_KEY)]
 
     def __init__(
         self,
@@ -281,12 +279,12 @@ class RecurrentModule(TensorDictModuleBase):
         out_keys = list(self.DEFAULT_OUT_KEYS if out_keys is None else out_keys)
         if IS_INIT_KEY not in in_keys:
             in_keys.append(IS_INIT_KEY)
-        if len(in_keys) != 3 or in_keys[1] != STATE_KEY:
+        if len(in_keys) != 3 or in_keys[1] != RECURRENT_STATE_KEY:
             raise ValueError(
-                f"in_keys must be [x, {STATE_KEY!r}, {IS_INIT_KEY!r}]. Got {in_keys}."
+                f"in_keys must be [x, {RECURRENT_STATE_KEY!r}, {IS_INIT_KEY!r}]. Got {in_keys}."
             )
-        if len(out_keys) != 2 or tuple(out_keys[1]) != ("next", STATE_KEY):
-            raise ValueError(f"out_keys must be [y, ('next', {STATE_KEY!r})]. Got {out_keys}.")
+        if len(out_keys) != 2 or tuple(out_keys[1]) != ("next", RECURRENT_STATE_KEY):
+            raise ValueError(f"out_keys must be [y, ('next', {RECURRENT_STATE_KEY!r})]. Got {out_keys}.")
         self.in_keys = in_keys
         self.out_keys = out_keys
         self.core = core

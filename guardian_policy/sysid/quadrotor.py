@@ -69,6 +69,7 @@ import numpy as np
 import torch
 
 from guardian_policy.coop.linear_models import MODELS_DIR, LinearModel, fit_linear_model
+from guardian_policy.envs.forest.spec import FOREST_TARGET_ID
 from guardian_policy.sysid import identification
 
 MODEL_PATH = MODELS_DIR / "quadrotor_hummingbird.json"
@@ -156,7 +157,7 @@ def log_flights(seeds: list[int], max_time: float = 30.0, env_kwargs: dict | Non
     import guardian_policy.envs  # noqa: F401
 
     # the camera is not needed: the smallest image keeps the flights cheap
-    env = gym.make("guardian_policy/ForestTarget-v0", **{"resolution": (2, 2), **(env_kwargs or {})})
+    env = gym.make(FOREST_TARGET_ID, **{"resolution": (2, 2), **(env_kwargs or {})})
     flights = [fly(env, seed, max_time) for seed in seeds]
     dt = float(env.unwrapped.dt)
     env.close()

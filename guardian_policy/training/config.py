@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.policies.configuration_guardian import GuardianConfig
 
 TEST_SEEDS = range(0, 100)
@@ -171,7 +172,7 @@ class EvalConfig:
     first_seed: int = 5000
     """CanyonRun 5000..5099, ForestTarget 5100..5199 (the seeds table above): disjoint from the
     test seeds 0..99, the demonstrations and the experts' tuning."""
-    env_id: str = "guardian_policy/CanyonRun-v0"
+    env_id: str = CANYON_RUN_ID
     env_kwargs: dict[str, Any] = field(
         default_factory=lambda: {"mode": "regular", "aircraft": "f16", "control_rate": 20.0}
     )

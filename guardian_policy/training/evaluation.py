@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.utils.machine import kernel_fingerprint
 from guardian_policy.utils.stats import wilson_interval
 
@@ -182,7 +183,7 @@ def evaluate_policy(
     policy: Any,
     seeds: Sequence[int],
     *,
-    env_id: str = "guardian_policy/CanyonRun-v0",
+    env_id: str = CANYON_RUN_ID,
     env_kwargs: dict[str, Any] | None = None,
     observation_key: str | None = None,
     reset_options: Sequence[Mapping[str, Any]] | None = None,
@@ -317,9 +318,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             args.reset_options = own["reset_options"]
         print(f"env: {args.env_id} {json.dumps(args.env_kwargs)} (the policy's own; "
               "--env-id / --env-kwargs choose another)")
-    args.env_id = args.env_id or "guardian_policy/CanyonRun-v0"
+    args.env_id = args.env_id or CANYON_RUN_ID
     env_kwargs = dict(args.env_kwargs if args.env_kwargs is not None
-                      else {"mode": "regular"} if args.env_id == "guardian_policy/CanyonRun-v0" else {})
+                      else {"mode": "regular"} if args.env_id == CANYON_RUN_ID else {})
     if args.mode is not None:
         env_kwargs["mode"] = args.mode
     if args.policy == "expert":

@@ -13,6 +13,7 @@ from gymnasium import spaces
 from guardian_policy.envs.canyon.aircraft import AIRCRAFT, Aircraft
 from guardian_policy.envs.canyon.mesh import obstacle_mesh, terrain_mesh
 from guardian_policy.envs.canyon.raycast import EmbreeScene, RayCaster, project_to_image
+from guardian_policy.envs.canyon.spec import IMAGE_KEY
 from guardian_policy.envs.canyon.world import (
     MAX_BOXES_PER_OBSTACLE,
     MODES,
@@ -20,6 +21,7 @@ from guardian_policy.envs.canyon.world import (
     CanyonWorld,
 )
 from guardian_policy.envs.gaze import visible_targets
+from guardian_policy.keys import ENV_STATE_KEY
 from guardian_policy.utils.checks import check_action
 
 WAYPOINT_REWARD = 0.5
@@ -261,8 +263,8 @@ class CanyonRunEnv(gym.Env):
         self._fov = (float(fov_deg[0]), float(fov_deg[1]))
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Dict({
-            "raycast": spaces.Box(0.0, 1.0, (3, rows, cols), np.float32),
-            "state": spaces.Box(-STATE_LIMIT, STATE_LIMIT, (len(STATE_KEYS),), np.float32),
+            IMAGE_KEY: spaces.Box(0.0, 1.0, (3, rows, cols), np.float32),
+            ENV_STATE_KEY: spaces.Box(-STATE_LIMIT, STATE_LIMIT, (len(STATE_KEYS),), np.float32),
         })
         self._ahead_offsets = CENTERLINE_SPACING * np.arange(1, CENTERLINE_AHEAD + 1)
         self.timing = {"fdm": 0.0, "raycast": 0.0, "steps": 0, "reset": 0.0, "resets": 0}
@@ -425,7 +427,7 @@ class CanyonRunEnv(gym.Env):
                           ac.pitch, _wrap(ac.heading - self._psi_c), self._e / self._hw, ac.gamma,
                           ac.p, ac.q], dtype=np.float32)
         np.minimum(np.maximum(state, -STATE_LIMIT, out=state), STATE_LIMIT, out=state)  # np.clip, cheaper
-        self._last_obs = {"raycast": img, "state": state}
+        self._last_obs = {IMAGE_KEY: img, ENV_STATE_KEY: state}
         return self._last_obs
 
     def _info(self) -> dict[str, Any]:

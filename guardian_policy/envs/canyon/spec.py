@@ -12,6 +12,8 @@ from typing import Any
 from guardian_policy.envs.spec import EnvSpec
 
 CANYON_RUN_ID = "guardian_policy/CanyonRun-v0"
+IMAGE_KEY = "raycast"
+"""The observation entry of CanyonRun's ray image."""
 
 
 def canyon_record_fields(info: Mapping[str, Any]) -> dict[str, Any]:
@@ -25,7 +27,7 @@ def canyon_record_fields(info: Mapping[str, Any]) -> dict[str, Any]:
 
 
 CANYON_SPEC = EnvSpec(
-    env_id=CANYON_RUN_ID, name="CanyonRun", image_key="raycast", action_names=("roll", "pitch"),
+    env_id=CANYON_RUN_ID, name="CanyonRun", image_key=IMAGE_KEY, action_names=("roll", "pitch"),
     expert="guardian_policy.envs.canyon.expert:CanyonExpert",
     gaze_targets=("waypoint", "threat", "path"), default_control_rate=20.0,
     record_fields=canyon_record_fields, paper="simulation", ttc="raycast",

@@ -10,6 +10,8 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
+from guardian_policy.envs.canyon.spec import IMAGE_KEY
+from guardian_policy.keys import ENV_STATE_KEY
 
 _TIMING_KEYS = ("fdm", "raycast", "steps", "reset", "resets")
 
@@ -100,7 +102,7 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
         self.spec = None
         rows, cols = first.caster.rows, first.caster.cols
         self._raycast = np.zeros((self.num_envs, 3, rows, cols), dtype=np.float32)
-        self._state = np.zeros((self.num_envs, len(first.observation_space["state"].low)),
+        self._state = np.zeros((self.num_envs, len(first.observation_space[ENV_STATE_KEY].low)),
                                dtype=np.float32)
         self._rewards = np.zeros(self.num_envs)
         self._terminations = np.zeros(self.num_envs, dtype=bool)
@@ -130,11 +132,11 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
 
     def _observations(self) -> dict[str, np.ndarray]:
         # copies: the caller owns the batch it is given, as with gymnasium's own vector envs
-        return {"raycast": self._raycast.copy(), "state": self._state.copy()}
+        return {IMAGE_KEY: self._raycast.copy(), ENV_STATE_KEY: self._state.copy()}
 
     def _put(self, i: int, obs: dict[str, np.ndarray]) -> None:
-        self._raycast[i] = obs["raycast"]
-        self._state[i] = obs["state"]
+        self._raycast[i] = obs[IMAGE_KEY]
+        self._state[i] = obs[ENV_STATE_KEY]
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None
