@@ -28,7 +28,7 @@ $(PY):
 
 $(STAMP): pyproject.toml plugins/lerobot_policy_guardian/pyproject.toml | $(PY)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -e '.[dev,lunar]'
 	# LeRobot imports plugins by their distribution's name (lerobot_policy_*): the guardian
 	# policy type and the canyon / forest env types for lerobot-train and lerobot-eval
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e plugins/lerobot_policy_guardian
@@ -43,7 +43,7 @@ test: install
 	$(PY) -m pytest -q
 
 lint: install
-	$(VENV)/bin/ruff check guardian_policy tests
+	$(VENV)/bin/ruff check guardian_policy tests examples
 
 bench: install
 	$(VENV)/bin/guardian-policy bench all

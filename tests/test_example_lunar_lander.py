@@ -1,0 +1,253 @@
+"""examples/lunar_lander: the shared-autonomy literature's Lunar Lander, through the public API.
+
+The example lives outside the package: an env (gymnasium's continuous lander with the pad on
+a random chunk, seen as a small image), its pad-aware expert, and a script that flies the
+package's pilots alone. These tests check the env against gymnasium's checker and its own
+contract (pad placement, the image, the outcomes), the expert, the classic pilots'
+statistics, the EnvSpec registration, and that the example imports only public names.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "lunar_lander"
+PUBLIC_MODULES = {"guardian_policy", "guardian_policy.envs", "guardian_policy.pilots",
+                  "guardian_policy.policies", "guardian_policy.coop"}
+
+# Box2D is the optional extra "lunar" (the Makefile installs it)
+pytest.importorskip("Box2D", reason="examples/lunar_lander needs Box2D: pip install -e '.[lunar]'")
+if str(EXAMPLE) not in sys.path:
+    sys.path.insert(0, str(EXAMPLE))
+
+import lunar_lander_pad as lander  # noqa: E402
+from lander_expert import PadExpert  # noqa: E402
+from lander_raster import PAD  # noqa: E402
+
+
+def _fly(env: gym.Env, pilot, seed: int) -> dict:
+    obs, info = env.reset(seed=seed)
+    pilot.reset(seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(pilot.act(obs, info))
+        done = terminated or truncated
+    return info
+
+
+# ---------------------------------------------------------------- the env
+
+
+def test_the_env_passes_gymnasiums_checker():
+    env = lander.LunarLanderPadEnv()
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert obs["image"].shape == (3, 64, 96) and obs["image"].dtype == np.float32
+    assert 0.0 <= obs["image"].min() and obs["image"].max() <= 1.0
+    assert obs["state"].shape == (8,)
+    assert env.dt == pytest.approx(1 / 50) and len(env.fov_deg) == 2
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="max_steps must be a positive integer"):
+        lander.LunarLanderPadEnv(max_steps=0)
+    with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array'"):
+        lander.LunarLanderPadEnv(render_mode="human")
+    env = lander.LunarLanderPadEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must have shape \(2,\)"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="takes no reset options"):
+        env.reset(seed=0, options={"pad": 3})
+
+
+def test_the_pad_lands_on_every_chunk_and_the_image_draws_it_where_the_waypoint_is():
+    env = lander.LunarLanderPadEnv()
+    seen: dict[int, int] = {}
+    for seed in range(200):
+        obs, info = env.reset(seed=seed)
+        chunk = info["pad_chunk"]
+        seen.setdefault(chunk, seed)
+        # the pad is flat over its chunk's three terrain points, centred on its middle one
+        assert np.all(info["terrain"][chunk - 1:chunk + 2, 1] == info["pad_y"])
+        assert info["pad_x"] == pytest.approx(info["terrain"][chunk, 0])
+        u, v = info["gaze_targets"]["waypoint"]
+        col, row = min(int(u * 96), 95), min(int(v * 64), 63)
+        assert np.allclose(obs["image"][:, row, col], PAD), (seed, col, row)
+        if len(seen) == 9 and seed >= 20:
+            break
+    assert sorted(seen) == list(range(1, 10))
+    # the same seed builds the same world
+    a, _ = env.reset(seed=seen[5])
+    b, _ = env.reset(seed=seen[5])
+    assert np.array_equal(a["image"], b["image"])
+
+
+def test_the_lander_and_its_ground_point_are_gaze_targets_in_view():
+    env = lander.LunarLanderPadEnv()
+    obs, info = env.reset(seed=1)
+    targets = info["gaze_targets"]
+    assert set(targets) == {"waypoint", "path", "threat"}
+    u, v = targets["path"]
+    col, row = int(u * 96), int(v * 64)
+    assert not np.allclose(obs["image"][:, row, col], obs["image"][:, 1, 1])  # the lander, not sky
+    assert targets["threat"][0] == pytest.approx(u) and targets["threat"][1] > v  # the ground, below
+
+
+@pytest.mark.parametrize("case", ["expert", "time_out", "spin"])
+def test_exactly_one_outcome_at_the_end(case):
+    env = lander.LunarLanderPadEnv(max_steps=40 if case == "time_out" else 1000)
+    obs, info = env.reset(seed=7)
+    expert = PadExpert()
+    done, steps = False, 0
+    while not done:
+        assert not (info["success"] or info["crash"] or info["floating"])
+        action = {"expert": expert.act(obs, info), "time_out": np.array([0.3, 0.0]),
+                  "spin": np.array([1.0, 1.0])}[case]
+        obs, reward, terminated, truncated, info = env.step(action)
+        done, steps = terminated or truncated, steps + 1
+    outcomes = [k for k in lander.OUTCOMES if info[k]]
+    assert len(outcomes) == 1
+    assert outcomes[0] == {"expert": "success", "time_out": "floating", "spin": "crash"}[case]
+    assert terminated != truncated and truncated == info["floating"]
+    assert isinstance(info["crash"], bool) and (info["crash_cause"] != "") == info["crash"]
+
+
+def test_the_expert_lands_on_a_few_seeds():
+    env = gym.make(lander.ENV_ID)
+    expert = PadExpert()
+    for seed in (0, 1, 2):
+        info = _fly(env, expert, seed)
+        assert info["success"], (seed, info["crash_cause"], info["steps"])
+        assert info["pad_ends"][0] <= info["position"][0] <= info["pad_ends"][1]
+
+
+def test_the_expert_names_a_bad_gain():
+    with pytest.raises(ValueError, match="k_h must be a finite non-negative number"):
+        PadExpert(k_h=-1.0)
+
+
+# ---------------------------------------------------------------- the package's pilots
+
+
+def _step_statistics(name: str, **kwargs) -> tuple[int, int]:
+    """Fly the package's ``name`` pilot around the expert; count (events, trials): noisy,
+    steps whose action is not the expert's; laggy, steps repeating the previous action
+    among those where the expert's fresh action differs from it."""
+    from guardian_policy.pilots import make_pilot
+
+    env = gym.make(lander.ENV_ID)
+    pilot, reference = make_pilot(name, env, **kwargs), PadExpert()  # the expert is stateless
+    events = trials = seed = 0
+    while trials < 2000:
+        obs, info = env.reset(seed=seed)
+        pilot.reset(seed)
+        seed, done, last = seed + 1, False, None
+        while not done:
+            fresh = reference.act(obs, info)
+            action = pilot.act(obs, info)
+            if name == "noisy":
+                trials, events = trials + 1, events + (not np.array_equal(action, fresh))
+            elif last is not None and not np.array_equal(fresh, last):
+                trials, events = trials + 1, events + np.array_equal(action, last)
+            last = action
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+    return events, trials
+
+
+@pytest.mark.parametrize(("name", "kwargs", "p"), [("noisy", {"eps": 0.3}, 0.3),
+                                                    ("laggy", {"p_repeat": 0.85}, 0.85)])
+def test_the_classic_pilots_per_step_statistics(name, kwargs, p):
+    events, n = _step_statistics(name, **kwargs)
+    # binomial: within 4 standard deviations (a false alarm about once in 16,000 runs)
+    assert abs(events - n * p) <= 4 * math.sqrt(n * p * (1 - p)), (events, n, p)
+
+
+def test_the_envspec_is_registered_and_builds_the_pilots(monkeypatch):
+    from guardian_policy.envs import env_spec
+    from guardian_policy.pilots import make_expert, make_pilot
+
+    spec = env_spec(lander.ENV_ID)
+    assert (spec.name, spec.image_key, spec.action_names) == ("LunarLanderPad", "image", ("main", "lateral"))
+    assert spec.expert is PadExpert and spec.default_control_rate == 50.0
+    assert set(spec.gaze_targets) == {"waypoint", "path", "threat"} and spec.task
+    _, info = lander.LunarLanderPadEnv().reset(seed=0)
+    assert spec.record_fields(info) == {"success": False, "floating": False, "pad_chunk": info["pad_chunk"]}
+    monkeypatch.setenv("GUARDIAN_POLICY_ENV_MODULES", "lunar_lander_pad")
+    assert env_spec(f"lunar_lander_pad:{lander.ENV_ID}") is spec
+    with pytest.raises(ValueError, match="overlap LunarLanderPad's expert demonstration seeds"):
+        spec.check_seeds(range(20000, 20010), "evaluation")
+    spec.check_seeds(range(0, 300), "evaluation")  # the README's seeds are free
+    env = gym.make(lander.ENV_ID)
+    assert isinstance(make_expert(env), PadExpert)
+    pilot = make_pilot("novice", env)
+    obs, info = env.reset(seed=0)
+    pilot.reset(0)
+    action = pilot.act(obs, info)
+    assert action.shape == (2,) and np.isfinite(action).all()
+    assert pilot.gaze(0.0).t == 0.0
+
+
+# ---------------------------------------------------------------- public API only
+
+
+def private_imports(source: str) -> list[str]:
+    """Every import of ``source`` that reaches past the package's public API: a module under
+    guardian_policy other than :data:`PUBLIC_MODULES`, or a name starting with ``_``."""
+    bad = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] == "guardian_policy" and alias.name not in PUBLIC_MODULES:
+                    bad.append(f"import {alias.name}")
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "guardian_policy":
+            if node.module not in PUBLIC_MODULES:
+                bad.append(f"from {node.module} import ...")
+                continue
+            for alias in node.names:
+                # "from guardian_policy import training" reaches a private layer too
+                submodule = node.module == "guardian_policy" and alias.name in _SUBMODULES
+                if alias.name.startswith("_") or (submodule and f"guardian_policy.{alias.name}"
+                                                  not in PUBLIC_MODULES):
+                    bad.append(f"from {node.module} import {alias.name}")
+        elif isinstance(node, ast.Attribute) and node.attr.startswith("_"):
+            root = node.value
+            while isinstance(root, ast.Attribute):
+                root = root.value
+            if isinstance(root, ast.Name) and root.id == "guardian_policy":
+                bad.append(f"guardian_policy...{node.attr}")
+    return bad
+
+
+_SUBMODULES = {p.stem if p.is_file() else p.name
+               for p in (Path(__file__).resolve().parents[1] / "guardian_policy").iterdir()
+               if not p.name.startswith(("_", "."))}
+
+
+def test_the_checker_finds_private_imports():
+    assert private_imports("from guardian_policy.envs.spec import resolve") == [
+        "from guardian_policy.envs.spec import ..."]
+    assert private_imports("import guardian_policy.utils.checks") == ["import guardian_policy.utils.checks"]
+    assert private_imports("from guardian_policy.pilots import _Wrapped") == [
+        "from guardian_policy.pilots import _Wrapped"]
+    assert private_imports("from guardian_policy import training") == ["from guardian_policy import training"]
+    assert private_imports("import guardian_policy\nguardian_policy.envs._SPECS") == ["guardian_policy..._SPECS"]
+    assert private_imports("from guardian_policy.pilots import make_pilot\nimport guardian_policy.coop") == []
+
+
+def test_the_example_imports_only_the_public_api():
+    files = sorted(EXAMPLE.glob("*.py"))
+    assert {f.name for f in files} >= {"lunar_lander_pad.py", "lander_expert.py", "fly_pilots.py"}
+    found = {f.name: private_imports(f.read_text()) for f in files}
+    assert all(not v for v in found.values()), found
