@@ -36,7 +36,7 @@ BENCHMARKS = {
 
 #: subcommand -> module whose ``main(argv)`` takes the rest of the command line
 PASSTHROUGH = {
-    "record": ("guardian_policy.data.record", "record flights into a LeRobot dataset (RECIPE [--a.b=value])"),
+    "record": ("guardian_policy.recording.record", "record flights into a LeRobot dataset (RECIPE [--a.b=value])"),
     "train": ("guardian_policy.training.train", "behaviour-clone a policy (RECIPE [--a.b=value] [--resume])"),
     "dagger": ("guardian_policy.training.dagger",
                "behaviour cloning, then DAgger rounds: record, train, resumable (RECIPE [--rounds=N])"),

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 import torch
 
-from guardian_policy.data.augment import AugmentConfig, Perturber
 from guardian_policy.data.loading import SequenceDataset, concat_frames, load_frames, open_dataset
 from guardian_policy.data.metadata import read_episode_meta
 from guardian_policy.pilots import NetworkPilot, make_pilot, reset_pilot
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.policies.modeling_guardian import resolve_pretrained
+from guardian_policy.recording.augment import AugmentConfig, Perturber
 from guardian_policy.training.checkpoint import dataset_fingerprint, datasets_fingerprint
 from guardian_policy.training.loop import train
 from guardian_policy.training.train import parse_config
@@ -106,8 +106,8 @@ def test_policy_mode_needs_a_policy_and_the_observation(learner: Path) -> None:
 
 
 def test_policy_mode_reads_the_recordings_image_key(tmp_path: Path) -> None:
-    from guardian_policy.data.recorder import record_to
-    from guardian_policy.data.toy import toy_record_config
+    from guardian_policy.recording.recorder import record_to
+    from guardian_policy.recording.toy import toy_record_config
 
     policy = GuardianPolicy(parse_config([*TINY, "--policy.image_shape=[3, 12, 16]"]).policy)
     cfg = toy_record_config(str(tmp_path / "toy"), episodes=1, max_steps=5)
@@ -120,8 +120,8 @@ def test_dagger_recording_expert_labels_learner_flies(learner: Path, tmp_path: P
     """Two short canyon episodes from the DAgger recipe: re-flying each from its seed with
     the recorded applied actions, the expert's action is the label on every frame, and the
     applied action is the learner's (stepped on every frame) on the perturbed ones."""
-    from guardian_policy.data.record import parse_config as parse_record
-    from guardian_policy.data.record import run as record
+    from guardian_policy.recording.record import parse_config as parse_record
+    from guardian_policy.recording.record import run as record
 
     root = tmp_path / "dagger"
     cfg = parse_record([DAGGER, f"--augment.policy={learner}", f"--dataset.root={root}",

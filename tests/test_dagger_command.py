@@ -13,10 +13,10 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from guardian_policy.data.augment import AugmentConfig
-from guardian_policy.data.config import RecordConfig
-from guardian_policy.data.record import parse_config as parse_record
 from guardian_policy.policies import GuardianPolicy
+from guardian_policy.recording.augment import AugmentConfig
+from guardian_policy.recording.config import RecordConfig
+from guardian_policy.recording.record import parse_config as parse_record
 from guardian_policy.training.dagger import (
     LEARNER,
     DaggerConfig,

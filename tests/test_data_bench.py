@@ -37,7 +37,7 @@ def test_bench_data_records_what_the_expert_recipe_records():
     from pathlib import Path
 
     from guardian_policy.bench.data import _record_config
-    from guardian_policy.data.record import parse_config
+    from guardian_policy.recording.record import parse_config
 
     recipe = Path(__file__).resolve().parents[1] / "recipes" / "record_canyon_expert.yaml"
     want = parse_config([str(recipe)])

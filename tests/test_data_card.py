@@ -9,8 +9,8 @@ from pathlib import Path
 import yaml
 
 from guardian_policy.data.card import LICENSE, TAGS, dataset_card
-from guardian_policy.data.record import run
-from guardian_policy.data.toy import toy_record_config
+from guardian_policy.recording.record import run
+from guardian_policy.recording.toy import toy_record_config
 
 SMALL = Path(__file__).resolve().parents[1] / "datasets" / "canyon_expert_small"
 

@@ -15,9 +15,9 @@ from lerobot.datasets.utils import dataset_to_policy_features
 
 from guardian_policy.data import features as F
 from guardian_policy.data.loading import load_frames, open_dataset, read_columns
-from guardian_policy.data.recorder import Recorder, make_env, record_to
-from guardian_policy.data.replay import replay_episode
-from guardian_policy.data.toy import toy_record_config
+from guardian_policy.recording.recorder import Recorder, make_env, record_to
+from guardian_policy.recording.replay import replay_episode
+from guardian_policy.recording.toy import toy_record_config
 
 SMALL = Path(__file__).resolve().parents[1] / "datasets" / "canyon_expert_small"
 SEEDS = [3, 4]
@@ -34,8 +34,8 @@ def _record_legacy(root: Path) -> None:
 
     from guardian_policy.data.durable import one_file_per_episode
     from guardian_policy.data.metadata import write_recording_meta
-    from guardian_policy.data.recorder import config_dict
     from guardian_policy.pilots import make_pilot
+    from guardian_policy.recording.recorder import config_dict
 
     cfg = toy_record_config(str(root), episodes=len(SEEDS), max_steps=15, seed=SEEDS[0])
     env = make_env(cfg.env)
@@ -121,7 +121,7 @@ def test_a_resumed_legacy_recording_keeps_its_names(pair, tmp_path) -> None:
     shutil.copytree(old, root)
     ds = open_dataset(root)
     assert F.uses_legacy_names(ds.meta.features)
-    env = gym.make("guardian_policy.data.toy:guardian_policy/ToyImage-v0", max_steps=15)
+    env = gym.make("guardian_policy.recording.toy:guardian_policy/ToyImage-v0", max_steps=15)
     frame = F.build_frame(env.reset(seed=0)[0], image_key="camera", state_key="state",
                           float_copy=True, label=np.zeros(2), applied=np.zeros(2),
                           gaze=np.zeros(3), reward=0.0, done=False, crash=False, caught=False,

@@ -15,9 +15,9 @@ import guardian_policy.envs  # noqa: F401  (registers ForestTarget-v0)
 from guardian_policy.data import SequenceDataset, make_dataloader
 from guardian_policy.data.loading import open_dataset, read_columns, read_image_column
 from guardian_policy.data.metadata import read_episode_meta
-from guardian_policy.data.record import parse_config
-from guardian_policy.data.recorder import make_env, record_to
 from guardian_policy.data.video import psnr
+from guardian_policy.recording.record import parse_config
+from guardian_policy.recording.recorder import make_env, record_to
 
 REPO = Path(__file__).resolve().parents[1]
 RECIPE = REPO / "recipes" / "record_forest_expert.yaml"
@@ -124,7 +124,7 @@ def test_bursts_use_the_per_axis_magnitudes_and_keep_the_expert_label(forest):
 
 
 def test_axis_magnitude_must_match_the_action_size():
-    from guardian_policy.data.augment import AugmentConfig, Perturber
+    from guardian_policy.recording.augment import AugmentConfig, Perturber
 
     with pytest.raises(ValueError, match="axis_magnitude must have 4 entries"):
         Perturber(AugmentConfig(enabled=True, axis_magnitude=[0.5, 0.5]), -np.ones(4), np.ones(4))

@@ -18,7 +18,7 @@ import pytest
 from guardian_policy.data.durable import read_commit
 from guardian_policy.data.loading import load_frames, open_dataset
 from guardian_policy.data.metadata import EPISODES_META, read_episode_meta
-from guardian_policy.data.toy import TOY_ID
+from guardian_policy.recording.toy import TOY_ID
 
 REPO = Path(__file__).resolve().parents[1]
 STEPS = 20
@@ -47,7 +47,7 @@ def _args(root: Path, episodes: int = 100, *extra: str) -> list[str]:
 def _start(root: Path, episodes: int = 100, *extra: str, before: str = "") -> subprocess.Popen:
     args = _args(root, episodes, *extra)
     code = (f"import sys\n{before}\n"
-            "from guardian_policy.data.record import main; sys.exit(main(sys.argv[1:]))")
+            "from guardian_policy.recording.record import main; sys.exit(main(sys.argv[1:]))")
     # the Arrow copies LeRobot makes when it opens a dataset stay out of ~/.cache
     cache = str(root.parent / "hf_cache")
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": str(REPO), "HF_DATASETS_CACHE": cache}
@@ -100,8 +100,8 @@ def test_sigint_and_sigterm_keep_completed_episodes(tmp_path):
 
 
 def test_stop_before_any_episode_leaves_no_folder(tmp_path):
-    from guardian_policy.data.recorder import StopRequest, record_to
-    from guardian_policy.data.toy import toy_record_config
+    from guardian_policy.recording.recorder import StopRequest, record_to
+    from guardian_policy.recording.toy import toy_record_config
 
     root = tmp_path / "empty"
     cfg = toy_record_config(str(root), episodes=2)
@@ -141,7 +141,7 @@ def _wait(cond, what: str, procs=(), timeout: float = 60) -> None:
 # its metadata line appended, the commit not yet made
 _KILL_IN_COMMIT = """
 import os, signal
-import guardian_policy.data.recorder as recorder
+import guardian_policy.recording.recorder as recorder
 _commit = recorder.commit_episode
 def _die_in_third(ds):
     if ds.meta.total_episodes == 3:
@@ -159,7 +159,7 @@ def test_sigkill_keeps_completed_episodes_and_rerun_resumes(tmp_path, capsys):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from guardian_policy.data.loading import DatasetFileError, verify_files
-    from guardian_policy.data.record import main
+    from guardian_policy.recording.record import main
 
     flying, saving = tmp_path / "flying", tmp_path / "saving"
     procs = {flying: _start(flying, 4), saving: _start(saving, 4, before=_KILL_IN_COMMIT)}
@@ -216,7 +216,7 @@ def _alive(pid: int) -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_sigkill_of_parallel_parent_stops_workers_and_rerun_merges(tmp_path, capsys, monkeypatch):
-    from guardian_policy.data.record import main
+    from guardian_policy.recording.record import main
 
     monkeypatch.setenv("HF_DATASETS_CACHE", str(tmp_path / "hf_cache"))  # the rerun's workers
 

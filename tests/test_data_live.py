@@ -7,10 +7,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from guardian_policy.data.live_recording import FlightRecorder
 from guardian_policy.data.loading import open_dataset
 from guardian_policy.data.metadata import read_episode_meta
-from guardian_policy.data.toy import TOY_ID
+from guardian_policy.recording.live_recording import FlightRecorder
+from guardian_policy.recording.toy import TOY_ID
 
 
 def _session(root, seed, steps):

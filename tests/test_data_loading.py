@@ -23,8 +23,8 @@ from guardian_policy.data import (
     split_episodes,
 )
 from guardian_policy.data.loading import load_frames
-from guardian_policy.data.recorder import record_to
-from guardian_policy.data.toy import toy_record_config
+from guardian_policy.recording.recorder import record_to
+from guardian_policy.recording.toy import toy_record_config
 
 
 class ToyConfig:
@@ -180,7 +180,7 @@ def test_unfinalized_dataset_is_reported(tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from guardian_policy.data.features import make_features, quantize_image
-    from guardian_policy.data.toy import TOY_ID
+    from guardian_policy.recording.toy import TOY_ID
 
     env = gym.make(TOY_ID)
     feats = make_features(env.observation_space, env.action_space, image_key="camera")

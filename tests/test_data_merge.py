@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from guardian_policy.data import merge_datasets, open_dataset
+from guardian_policy.data import open_dataset
 from guardian_policy.data.metadata import read_episode_meta, read_recording_meta
-from guardian_policy.data.parallel import split_seeds
-from guardian_policy.data.recorder import record_to
-from guardian_policy.data.toy import toy_record_config
+from guardian_policy.recording import merge_datasets
+from guardian_policy.recording.parallel import split_seeds
+from guardian_policy.recording.recorder import record_to
+from guardian_policy.recording.toy import toy_record_config
 
 COLS = [
     "complementary_info.camera_float",
@@ -64,7 +65,7 @@ def test_merge_equals_union(tmp_path):
 
 @pytest.mark.slow
 def test_workers_record_and_merge(tmp_path):
-    from guardian_policy.data.record import run
+    from guardian_policy.recording.record import run
 
     root = tmp_path / "par"
     cfg = toy_record_config(str(root), episodes=4, max_steps=10, seed=20)

@@ -13,8 +13,8 @@ import pytest
 from guardian_policy.data import IMAGE_QUANTIZATION, make_features
 from guardian_policy.data.loading import open_dataset
 from guardian_policy.data.metadata import read_episode_meta
-from guardian_policy.data.recorder import record_to
-from guardian_policy.data.toy import TOY_ID, toy_record_config
+from guardian_policy.recording.recorder import record_to
+from guardian_policy.recording.toy import TOY_ID, toy_record_config
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -65,7 +65,7 @@ def test_round_trip_equals_regenerated_flight(recorded):
 
 
 def test_replay_tool_regenerates_episodes(recorded):
-    from guardian_policy.data.replay import replay_episode
+    from guardian_policy.recording.replay import replay_episode
 
     root, _ = recorded
     for ep in range(3):
@@ -139,7 +139,7 @@ def test_make_features_rejects_bad_spaces():
 
 
 def test_cli_recipe_and_overrides(tmp_path):
-    from guardian_policy.data.record import main, parse_config
+    from guardian_policy.recording.record import main, parse_config
 
     recipe = tmp_path / "toy.yaml"
     root = tmp_path / "cli"
@@ -159,7 +159,7 @@ def test_cli_errors_and_overwrite_after_checks(tmp_path, capsys):
     the ``guardian-policy`` entry point too; ``overwrite`` removes the old dataset only
     once the config has been checked (a bad pilot leaves it whole, with one worker or two)."""
     from guardian_policy.cli import main as cli_main
-    from guardian_policy.data.record import main
+    from guardian_policy.recording.record import main
 
     recipe = tmp_path / "toy.yaml"
     root = tmp_path / "cli"
@@ -209,8 +209,8 @@ def test_unknown_pilot_and_missing_profile(tmp_path):
 
 
 def test_registered_pilot_hook(tmp_path):
-    from guardian_policy.data.toy import ToyPilot
     from guardian_policy.pilots import register_pilot, unregister_pilot
+    from guardian_policy.recording.toy import ToyPilot
 
     register_pilot("toy_calm", lambda env, **kw: ToyPilot(noise=0.0))
     try:
@@ -224,7 +224,7 @@ def test_registered_pilot_hook(tmp_path):
 
 
 def test_recipes_parse():
-    from guardian_policy.data.record import parse_config
+    from guardian_policy.recording.record import parse_config
 
     expert = parse_config([str(REPO / "recipes" / "record_canyon_expert.yaml")])
     assert expert.env.id == "guardian_policy/CanyonRun-v0" and expert.pilot.name == "expert"
@@ -238,7 +238,7 @@ def test_recipes_parse():
 
 
 def test_state_perturbation_uses_env_hook():
-    from guardian_policy.data.augment import AugmentConfig, Perturber
+    from guardian_policy.recording.augment import AugmentConfig, Perturber
 
     calls = []
 

@@ -193,8 +193,8 @@ def test_the_expert_of_a_users_env_is_its_records(monkeypatch, user_module):
 
 
 def test_a_users_env_records_with_its_records_action_names_and_task(monkeypatch, tmp_path, user_module):
-    from guardian_policy.data.config import DatasetConfig, EnvConfig, PilotConfig, RecordConfig
-    from guardian_policy.data.recorder import record_to
+    from guardian_policy.recording.config import DatasetConfig, EnvConfig, PilotConfig, RecordConfig
+    from guardian_policy.recording.recorder import record_to
 
     monkeypatch.setenv("GUARDIAN_POLICY_ENV_MODULES", USER_MODULE)
     cfg = RecordConfig(env=EnvConfig(id=user_module, image_key="camera"), pilot=PilotConfig(name="expert"),

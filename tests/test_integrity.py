@@ -229,7 +229,7 @@ def test_an_env_id_naming_a_module_imports_it_only_when_the_user_trusts_it(tmp_p
     assert not marker.exists()
     with pytest.raises(ValueError, match="must be a registered gymnasium id"):
         make_eval_env("guardian_policy/CanyonRn-v0")
-    assert check_env_id("guardian_policy.data.toy:guardian_policy/ToyImage-v0")
+    assert check_env_id("guardian_policy.recording.toy:guardian_policy/ToyImage-v0")
     assert check_env_id("other:X-v0", allow_modules=["other"])
     monkeypatch.setenv(ENV_MODULES_VAR, "unrelated, side_effect_env")
     with pytest.raises(Exception):  # noqa: B017  (gymnasium's own error: the id is not registered)
@@ -248,9 +248,9 @@ def test_the_experiment_makes_only_registered_envs():
 
 
 def test_a_recording_or_replay_makes_only_trusted_envs():
-    from guardian_policy.data.config import EnvConfig
-    from guardian_policy.data.recorder import make_env
-    from guardian_policy.data.toy import TOY_ID
+    from guardian_policy.recording.config import EnvConfig
+    from guardian_policy.recording.recorder import make_env
+    from guardian_policy.recording.toy import TOY_ID
 
     with pytest.raises(ValueError, match="env.id 'os:Env-v0' names the module 'os'"):
         make_env(EnvConfig(id="os:Env-v0"))

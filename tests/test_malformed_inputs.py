@@ -116,7 +116,7 @@ def _train_config(*argv):
 
 
 def _record_config(*argv):
-    from guardian_policy.data.record import parse_config
+    from guardian_policy.recording.record import parse_config
 
     return parse_config(list(argv))
 

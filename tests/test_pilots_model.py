@@ -257,6 +257,7 @@ def test_overload_raises_crash_rate_on_canyonrun():
 
 
 def test_profile_names_never_shadow_scripted_pilots():
+    import guardian_policy.recording  # noqa: F401  (registers the recording-only pilots)
     from guardian_policy.pilots.registry import pilot_names
 
     names = pilot_names()

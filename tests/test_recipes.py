@@ -11,7 +11,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from guardian_policy.data.config import RecordConfig
+from guardian_policy.recording.config import RecordConfig
 from guardian_policy.utils.recipes import RecipeError, parse_recipe
 
 REPO = Path(__file__).resolve().parents[1]

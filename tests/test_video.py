@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from guardian_policy.apps.video import (
+from guardian_policy.experiment.video import (
     BAR_H,
     BORDER,
     GUARDIAN_RGB,

@@ -10,17 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def observation_rgb(image: np.ndarray, saliency: np.ndarray | None = None) -> np.ndarray:
-    """(3, H, W) raycast image (+ saliency (H, W)) -> (H, W, 3) uint8 for display."""
-    depth, waypoint, obstacle = image[0], image[1], image[2]
-    rgb = np.stack([depth, depth, depth], -1) * 0.8
-    rgb[waypoint > 0.5] = (1.0, 0.9, 0.1)
-    rgb[obstacle > 0.5] = (0.9, 0.2, 0.2)
-    if saliency is not None:
-        heat = np.stack([saliency, 0.3 * saliency, 1.0 - saliency], -1)
-        rgb = 0.65 * rgb + 0.35 * heat * saliency[..., None]
-    return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+from guardian_policy.experiment.video import observation_rgb
 
 
 class HUD:

@@ -91,7 +91,7 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
     wrapped = SharedAutonomyWrapper(env, policy, pilot)
     recorder = None
     if record is not None:
-        from guardian_policy.data.live_recording import FlightRecorder
+        from guardian_policy.recording.live_recording import FlightRecorder
 
         recorder = FlightRecorder(Path(record), env, fps=round(1.0 / dt), pilot_name="human")
     obs, info = wrapped.reset(seed=seed)

@@ -18,7 +18,7 @@ Loading keeps up when its frames/s exceed the training step's.
 
 The CanyonRun recording is the guardian's demonstration recording
 (``recipes/record_canyon_expert.yaml``) built from the package alone, so that an installed
-package benchmarks the same thing: :class:`~guardian_policy.data.config.RecordConfig`'s
+package benchmarks the same thing: :class:`~guardian_policy.recording.config.RecordConfig`'s
 defaults (float32 image copy) plus :data:`CANYON_OVERRIDES` (CanyonRun regular with the
 F-16 at 20 Hz, the state names, the expert's 40 m preferred clearance, the closed-loop
 stick perturbations, seed 1000, robot type f16), then ``--episodes`` and ``--max-steps``.
@@ -67,11 +67,11 @@ CANYON_OVERRIDES: tuple[str, ...] = (
 
 
 def _record_config(root: str, episodes: int, max_steps: int, canyon: bool):
-    from guardian_policy.data.toy import toy_record_config
+    from guardian_policy.recording.toy import toy_record_config
 
     if not canyon:
         return toy_record_config(root, episodes=episodes, max_steps=max_steps)
-    from guardian_policy.data.record import parse_config
+    from guardian_policy.recording.record import parse_config
 
     return parse_config([
         *CANYON_OVERRIDES,
@@ -86,8 +86,8 @@ def _env_pilot_rate(cfg, steps: int) -> float:
     """Frames/s of env.step + pilot.act alone (no dataset)."""
     import numpy as np
 
-    from guardian_policy.data.recorder import make_env
     from guardian_policy.pilots import make_pilot, reset_pilot
+    from guardian_policy.recording.recorder import make_env
 
     env = make_env(cfg.env)
     pilot = make_pilot(cfg.pilot.name, env, profile=cfg.pilot.profile, **cfg.pilot.kwargs)
@@ -111,7 +111,7 @@ def _record_figures(root: str, episodes: int, max_steps: int, canyon: bool, env_
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import lerobot.datasets.lerobot_dataset  # noqa: F401  (imports are not recording time)
 
-    from guardian_policy.data.record import run
+    from guardian_policy.recording.record import run
 
     cfg = _record_config(root, episodes, max_steps, canyon)
     out = {"env_pilot_frames_per_s": _env_pilot_rate(cfg, env_steps)}

@@ -122,7 +122,7 @@ def _description(root: Path, info: dict, rec: dict, command: str | None, title: 
         f"- size: {_size_mb(root):.1f} MB; package version {rec.get('version', '?')}",
         "- per-episode metadata (seed, pilot, env id and kwargs, augmentation): "
         "`meta/guardian_episodes.jsonl`; the whole config: `meta/guardian_recording.json`",
-        f"- check that the env code still regenerates it: `python -m guardian_policy.data.replay "
+        f"- check that the env code still regenerates it: `python -m guardian_policy.recording.replay "
         f"{root} --episode 0` (errors 0.0 and `same_end` True when it does)",
         "",
         "### Features",

@@ -117,7 +117,7 @@ def _job(args: tuple) -> tuple[str, list[dict], dict | None]:
     torch.set_num_threads(1)
     on_step, writer = None, None
     if video:
-        from guardian_policy.apps.video import FlightVideoWriter
+        from guardian_policy.experiment.video import FlightVideoWriter
 
         spec = experiment_env(cfg.env_id)
         writer = FlightVideoWriter(video, fps=int(round(cfg.control_rate)), scale=spec.video_scale,

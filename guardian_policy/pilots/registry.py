@@ -11,13 +11,11 @@ a profile of ``profiles.yaml``  :class:`SimulatedHumanPilot` around the expert
 ``laggy``                       :class:`LaggyPilot` around the expert (``p_repeat=0.8``)
 ``noop``                        :class:`NoopPilot`
 ``sensor_limited``              :class:`SensorLimitedPilot`: the expert blind to obstacles
-``toy``                         :class:`guardian_policy.data.toy.ToyPilot` (tests, benchmark)
-``replay``                      :class:`guardian_policy.data.replay.ReplayPilot`: a dataset's
-                                flights again (``root=``), to re-record them under another
-                                sensor
 ==============================  ===========================================================
 
-:func:`register_pilot` adds a name: ``factory(env, **kwargs) -> pilot``. A pilot is a
+:func:`register_pilot` adds a name: ``factory(env, **kwargs) -> pilot``; importing
+:mod:`guardian_policy.recording` adds ``toy`` (the toy env's pilot) and ``replay`` (a
+dataset's flights again). A pilot is a
 :class:`~guardian_policy.pilots.base.Pilot` or anything with its methods (``reset(seed)``,
 ``act(observation, info)``, optionally ``gaze(t)``); :func:`make_pilot` refuses others.
 
@@ -177,17 +175,6 @@ def reset_pilot(pilot: Any, seed: int | None) -> None:
         pilot.reset()
 
 
-def _toy(env: Any, **kwargs: Any) -> Any:
-    from guardian_policy.data.toy import ToyPilot  # the toy env's module registers its id
-
-    return ToyPilot(**kwargs)
-
-
-def _replay(env: Any, **kwargs: Any) -> Any:
-    from guardian_policy.data.replay import ReplayPilot  # reads LeRobot datasets: loaded on use
-
-    return ReplayPilot(env, **kwargs)
-
 
 register_pilot("expert", make_expert)
 register_pilot("noisy", lambda env, **kw: NoisyPilot(make_expert(env), **kw))
@@ -195,5 +182,3 @@ register_pilot("laggy", lambda env, **kw: LaggyPilot(make_expert(env), **kw))
 register_pilot("noop", lambda env, **kw: NoopPilot(int(env.action_space.shape[0]), **kw))
 register_pilot("sensor_limited", lambda env, hidden_keys=OBSTACLE_KEYS, **kw: SensorLimitedPilot(
     make_expert(env), hidden_keys, **kw))
-register_pilot("toy", _toy)
-register_pilot("replay", _replay)

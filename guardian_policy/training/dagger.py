@@ -33,18 +33,17 @@ import copy
 import dataclasses
 import json
 import os
-import shlex
 import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from guardian_policy.data.augment import AugmentConfig
-from guardian_policy.data.config import RecordConfig
 from guardian_policy.envs.spec import find_env_spec
+from guardian_policy.recording.augment import AugmentConfig
+from guardian_policy.recording.config import RecordConfig
 from guardian_policy.training.config import TEST_SEEDS, TrainConfig
-from guardian_policy.utils.recipes import RecipeError, parse_recipe
+from guardian_policy.utils.recipes import RecipeError, parse_recipe, run_recipe_command
 
 __all__ = ["DaggerConfig", "dagger_seeds", "RoundPlan", "main", "parse_config", "plan", "run"]
 
@@ -329,7 +328,7 @@ def _training_done(cfg: TrainConfig) -> bool:
 def _recording_done(cfg: RecordConfig) -> bool:
     """Whether ``cfg.dataset.root`` holds every episode of ``cfg`` (raises FileExistsError,
     as the recorder does, for a folder of another recording)."""
-    from guardian_policy.data.recorder import resume_plan
+    from guardian_policy.recording.recorder import resume_plan
 
     root = Path(cfg.dataset.root)
     if not root.exists():
@@ -388,7 +387,7 @@ def run(cfg: DaggerConfig, command: str | None = None) -> list[dict[str, Any]]:
             if status == "ran":
                 _check_learner(cfg, k)
                 _say(cfg, k, what)
-                from guardian_policy.data.record import run as record
+                from guardian_policy.recording.record import run as record
 
                 summary = record(rec, command=f"{command}  # round {k}: recording")
                 if summary.interrupted:
@@ -430,19 +429,11 @@ def parse_config(argv: list[str]) -> DaggerConfig:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``guardian-policy dagger``; returns the exit status (2: a bad recipe,
     override or folder, printed as ``error: ...``; 130: interrupted)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv:
-        print(USAGE, file=sys.stderr)
-        return 2
-    try:
-        run(parse_config(argv), command=shlex.join(["guardian-policy", "dagger", *argv]))
-    except (RecipeError, FileNotFoundError, FileExistsError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: the same command resumes where it stopped", file=sys.stderr)
-        return 130
-    return 0
+    def dagger(args: list[str], command: str) -> int:
+        run(parse_config(args), command=command)
+        return 0
+
+    return run_recipe_command("dagger", argv, USAGE, dagger, "interrupted: the same command resumes where it stopped")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ import sys
 from typing import Any
 
 from guardian_policy.training.config import TrainConfig
-from guardian_policy.utils.recipes import RecipeError, parse_recipe
+from guardian_policy.utils.recipes import RecipeError, parse_recipe, run_recipe_command
 
 __all__ = ["RecipeError", "main", "parse_config", "run"]
 
@@ -53,19 +53,11 @@ def run(argv: list[str], command: str | None = None) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``guardian-policy train``; returns the exit status."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv:
-        print(USAGE, file=sys.stderr)
-        return 2
-    try:
-        run(argv)
-    except (RecipeError, FileNotFoundError, FileExistsError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: resume with the same command and --resume", file=sys.stderr)
-        return 130
-    return 0
+    def train(args: list[str], command: str) -> int:
+        run(args)
+        return 0
+
+    return run_recipe_command("train", argv, USAGE, train, "interrupted: resume with the same command and --resume")
 
 
 if __name__ == "__main__":

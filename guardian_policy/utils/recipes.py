@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import os
+import shlex
+import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -12,6 +15,30 @@ T = TypeVar("T")
 
 class RecipeError(ValueError):
     """A recipe or override names a field that does not exist or holds a bad value."""
+
+
+def run_recipe_command(name: str, argv: list[str] | None, usage: str, run: Callable[[list[str], str], int],
+                       interrupted: str) -> int:
+    """The ``main`` of a ``guardian-policy NAME RECIPE [--a.b=value ...]`` command.
+
+    ``run(argv, command)`` does the work and returns the exit status; ``command`` is the
+    command line as a user would type it (for the outputs' provenance). A missing recipe
+    prints ``usage`` (status 2); a bad recipe, override or folder prints ``error: ...``
+    without a traceback (status 2); Ctrl-C prints ``interrupted`` (status 130).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        print(usage, file=sys.stderr)
+        return 2
+    try:
+        return run(argv, shlex.join(["guardian-policy", name, *argv]))
+    except (RecipeError, FileNotFoundError, FileExistsError, ValueError) as err:
+        # a recipe, an override or an output folder is wrong: say which, no traceback
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(interrupted, file=sys.stderr)
+        return 130
 
 
 def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ...] = ()) -> T:

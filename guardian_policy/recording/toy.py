@@ -1,6 +1,6 @@
 """A tiny image env and its pilot, for the data layer's tests and benchmark (no JSBSim).
 
-``gymnasium.make(TOY_ID)`` (``"guardian_policy.data.toy:guardian_policy/ToyImage-v0"``)
+``gymnasium.make(TOY_ID)`` (``"guardian_policy.recording.toy:guardian_policy/ToyImage-v0"``)
 imports this module, which registers the id.
 
 ## Description
@@ -39,7 +39,7 @@ import numpy as np
 from gymnasium import spaces
 
 _ID = "guardian_policy/ToyImage-v0"
-TOY_ID = f"guardian_policy.data.toy:{_ID}"
+TOY_ID = f"guardian_policy.recording.toy:{_ID}"
 """Id for ``gymnasium.make`` that imports this module first (so it registers)."""
 
 
@@ -146,9 +146,9 @@ if _ID not in gym.registry:
 def toy_record_config(
     root: str, *, episodes: int = 3, max_steps: int = 20, seed: int = 0, **env_kwargs: Any
 ):
-    """A :class:`~guardian_policy.data.config.RecordConfig` that records the toy env with
+    """A :class:`~guardian_policy.recording.config.RecordConfig` that records the toy env with
     the toy pilot into ``root`` (tests, benchmark)."""
-    from guardian_policy.data.config import DatasetConfig, EnvConfig, PilotConfig, RecordConfig
+    from guardian_policy.recording.config import DatasetConfig, EnvConfig, PilotConfig, RecordConfig
 
     return RecordConfig(
         env=EnvConfig(

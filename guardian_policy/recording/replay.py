@@ -14,7 +14,7 @@ versions) that recorded it. On another CPU the re-flown episode drifts from its 
 after a few hundred steps, as any chaotic flight does (README, "What repeats where"), and
 :class:`ReplayPilot` refuses the flight once it departs; re-record on the recording machine.
 
-    python -m guardian_policy.data.replay datasets/canyon_expert_small --episode 0
+    python -m guardian_policy.recording.replay datasets/canyon_expert_small --episode 0
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bo
         there is none: up to 0.5/255, or the codec's error for video);
         ``max_state_error``; ``same_end`` (the regenerated flight ends at the same frame).
     """
-    from guardian_policy.data.config import EnvConfig
     from guardian_policy.data.loading import open_dataset, read_columns, read_image_column
-    from guardian_policy.data.recorder import make_env
+    from guardian_policy.recording.config import EnvConfig
+    from guardian_policy.recording.recorder import make_env
 
     meta = {m["episode_index"]: m for m in read_episode_meta(root)}
     if episode not in meta:

@@ -1,7 +1,7 @@
 """``guardian-policy record RECIPE [--a.b=value ...]``: record a pilot's flights into a
 local LeRobot v3.0 dataset.
 
-``RECIPE`` is a YAML file of :class:`~guardian_policy.data.config.RecordConfig` fields
+``RECIPE`` is a YAML file of :class:`~guardian_policy.recording.config.RecordConfig` fields
 (``recipes/record_canyon_expert.yaml``); every field can be overridden on the command
 line, e.g. ``--episodes=3 --dataset.root=data_local/try --env.kwargs='{mode: narrow}'``
 (a dict override is merged into the recipe's dict).
@@ -22,18 +22,17 @@ Examples::
 from __future__ import annotations
 
 import os
-import shlex
 import sys
 from pathlib import Path
 
-from guardian_policy.data.config import (  # noqa: F401  (re-exported: the config lives here)
+from guardian_policy.recording.config import (  # noqa: F401  (re-exported: the config lives here)
     DatasetConfig,
     EnvConfig,
     PilotConfig,
     RecordConfig,
 )
-from guardian_policy.data.recorder import RecordSummary, record_to
-from guardian_policy.utils.recipes import RecipeError, parse_recipe
+from guardian_policy.recording.recorder import RecordSummary, record_to
+from guardian_policy.utils.recipes import parse_recipe, run_recipe_command
 
 USAGE = "usage: guardian-policy record RECIPE.yaml [--a.b=value ...]  (--help for the fields)"
 
@@ -64,7 +63,7 @@ def run(cfg: RecordConfig, command: str | None = None) -> RecordSummary:
     )
     try:
         if cfg.workers > 1:
-            from guardian_policy.data.parallel import record_parallel
+            from guardian_policy.recording.parallel import record_parallel
 
             summary = record_parallel(cfg, root, seeds, bar, overwrite=cfg.dataset.overwrite)
         else:
@@ -97,20 +96,10 @@ def run(cfg: RecordConfig, command: str | None = None) -> RecordSummary:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``guardian-policy record``; returns the exit status (2: a bad recipe,
     override or dataset folder, printed as ``error: ...``; 130: interrupted)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv:
-        print(USAGE, file=sys.stderr)
-        return 2
-    try:
-        summary = run(parse_config(argv), command=shlex.join(["guardian-policy", "record", *argv]))
-    except (RecipeError, FileNotFoundError, FileExistsError, ValueError) as err:
-        # a recipe, an override or the dataset folder is wrong: say which, no traceback
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted before recording started", file=sys.stderr)
-        return 130
-    return 130 if summary.interrupted else 0
+    def record(args: list[str], command: str) -> int:
+        return 130 if run(parse_config(args), command=command).interrupted else 0
+
+    return run_recipe_command("record", argv, USAGE, record, "interrupted before recording started")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ Each frame (:func:`compose_frame`)::
     +--------------------------------------------------------+
 
 The observation is the ray image (depth in grey, waypoints yellow, obstacles red, as
-:func:`guardian_policy.apps.hud.observation_rgb` draws it) or, with ``image="rgb"``, a
+:func:`observation_rgb` draws it) or, with ``image="rgb"``, a
 camera image shown as it is (ForestTarget's RGB), upscaled nearest-neighbour,
 with the saliency as a translucent heat overlay; the guardian's attention center is a
 magenta cross, the pilot's gaze a cyan circle. Status bar and border turn red while
@@ -33,7 +33,19 @@ from typing import Any
 
 import numpy as np
 
-from guardian_policy.apps.hud import observation_rgb
+
+def observation_rgb(image: np.ndarray, saliency: np.ndarray | None = None) -> np.ndarray:
+    """(3, H, W) raycast image (+ saliency (H, W)) -> (H, W, 3) uint8 for display."""
+    depth, waypoint, obstacle = image[0], image[1], image[2]
+    rgb = np.stack([depth, depth, depth], -1) * 0.8
+    rgb[waypoint > 0.5] = (1.0, 0.9, 0.1)
+    rgb[obstacle > 0.5] = (0.9, 0.2, 0.2)
+    if saliency is not None:
+        heat = np.stack([saliency, 0.3 * saliency, 1.0 - saliency], -1)
+        rgb = 0.65 * rgb + 0.35 * heat * saliency[..., None]
+    return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+
+
 
 __all__ = ["FlightVideoWriter", "compose_frame"]
 
@@ -196,7 +208,7 @@ def compose_frame(observation: Any, saliency: Any = None, guardian_center: Any =
         chase_width: width of the chase panel (px); None: the chase view's own after
             resizing it to the panel height (0 or None without a chase view: no panel).
         image: ``"raycast"`` (CanyonRun's depth / waypoint / obstacle channels, drawn as
-            :func:`~guardian_policy.apps.hud.observation_rgb` does) or ``"rgb"`` (a camera
+            :func:`observation_rgb` does) or ``"rgb"`` (a camera
             image, ForestTarget's).
 
     Returns:

@@ -32,7 +32,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from guardian_policy.data.config import RecordConfig
 from guardian_policy.data.durable import atomic_write_text, read_commit, write_commit
 from guardian_policy.data.metadata import (
     read_episode_meta,
@@ -40,7 +39,8 @@ from guardian_policy.data.metadata import (
     write_episode_meta,
     write_recording_meta,
 )
-from guardian_policy.data.recorder import (
+from guardian_policy.recording.config import RecordConfig
+from guardian_policy.recording.recorder import (
     RecordSummary,
     StopRequest,
     check_recordable,
@@ -126,7 +126,7 @@ def _worker(
     die_with_parent(parent_pid)
     # with the parent gone nobody reads the queue; exiting must not wait on it
     events.cancel_join_thread()
-    from guardian_policy.data.recorder import record_to
+    from guardian_policy.recording.recorder import record_to
 
     def progress(ev: dict) -> None:
         events.put(ev)

@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from guardian_policy.data.augment import AugmentConfig
 from guardian_policy.data.video import DEFAULT_VCODEC
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.envs.spec import find_env_spec
+from guardian_policy.recording.augment import AugmentConfig
 
 
 @dataclass

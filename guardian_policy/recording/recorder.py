@@ -25,8 +25,6 @@ import gymnasium as gym
 import numpy as np
 
 from guardian_policy.data import features as F
-from guardian_policy.data.augment import Perturber
-from guardian_policy.data.config import EnvConfig, RecordConfig
 from guardian_policy.data.durable import (
     COMMIT_META,
     commit_episode,
@@ -37,6 +35,8 @@ from guardian_policy.data.durable import (
 from guardian_policy.data.metadata import append_episode_meta, to_jsonable, write_recording_meta
 from guardian_policy.data.video import VIDEO_BACKEND, quiet_encoder
 from guardian_policy.pilots.registry import make_pilot, reset_pilot
+from guardian_policy.recording.augment import Perturber
+from guardian_policy.recording.config import EnvConfig, RecordConfig
 from guardian_policy.utils.env_ids import check_env_id
 
 ProgressFn = Callable[[dict[str, Any]], None]
@@ -139,7 +139,7 @@ class Recorder:
         cfg: the recording config (env keys, dataset task, augmentation, step cap).
         env: the env (Dict observation with ``cfg.env.image_key``).
         pilot: ``reset(seed)``, ``act(obs, info) -> (A,)``, optional ``gaze(t)``; a dataset
-            replay (:class:`~guardian_policy.data.replay.ReplayPilot`) also has
+            replay (:class:`~guardian_policy.recording.replay.ReplayPilot`) also has
             ``replayed() -> (applied, perturbed)``, which then stands in for the perturber,
             and ``check_complete()``, called when the flight ends.
         dataset: a ``LeRobotDataset`` made by ``create`` with :func:`make_features`.
