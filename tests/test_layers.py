@@ -64,3 +64,51 @@ def test_the_readme_tables_the_same_layers():
     shown = {k: v for k, v in LAYERS.items() if k not in ("__init__", "pretrained")}
     want = [{k for k, v in shown.items() if v == layer} for layer in sorted(set(shown.values()), reverse=True)]
     assert tabled == want
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Module -> the package's modules it imports anywhere in its file (function-local
+    imports included: a circle hidden in a function is still a circle)."""
+    mods = {".".join(p.relative_to(PACKAGE.parent).with_suffix("").parts).removesuffix(".__init__"): p
+            for p in PACKAGE.rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for name, path in mods.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                # ``from pkg import sub`` imports the submodule; ``from pkg import name``, pkg
+                targets = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in mods else node.module
+                           for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            for t in targets:
+                while t not in mods and "." in t:
+                    t = t.rsplit(".", 1)[0]
+                if t in mods and t != name and t.startswith("guardian_policy"):
+                    deps.add(t)
+        graph[name] = deps
+    return graph
+
+
+def test_no_import_circle():
+    graph = _module_graph()
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        path.append(m)
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                return path[path.index(d):] + [d]
+            if d not in state and (found := visit(d)):
+                return found
+        path.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (circle := visit(m)):
+            raise AssertionError(" -> ".join(circle))

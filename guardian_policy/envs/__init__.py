@@ -26,7 +26,7 @@ import gymnasium as gym
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID, CANYON_SPEC
 from guardian_policy.envs.forest.spec import FOREST_SPEC, FOREST_TARGET_ID
-from guardian_policy.envs.spec import EnvSpec, env_spec, register_env, registered_envs
+from guardian_policy.envs.spec import EnvSpec, env_spec, register_env, registered_envs, resolve
 
 
 def register_envs() -> None:
@@ -66,4 +66,4 @@ def __getattr__(name: str):
 
 
 __all__ = ["CANYON_RUN_ID", "FOREST_TARGET_ID", "EnvSpec", "canyon_vector_env", "env_spec", "register_env",
-           "register_envs", "registered_envs", "torchrl_env"]
+           "register_envs", "registered_envs", "resolve", "torchrl_env"]

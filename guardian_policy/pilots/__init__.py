@@ -3,6 +3,7 @@ live gaze sources (liblsl is loaded only when an :class:`LSLGazeSource` is built
 
 from guardian_policy.pilots.base import GAZE_TARGETS, GazeSample, Pilot, sanitize_gaze
 from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, SensorLimitedPilot
+from guardian_policy.pilots.flight import fly
 from guardian_policy.pilots.human_input import JoystickPilot, KeyboardPilot
 from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
 from guardian_policy.pilots.network_pilot import NetworkPilot
@@ -32,6 +33,7 @@ __all__ = [
     "SensorLimitedPilot",
     "SimulatedHumanPilot",
     "load_profiles",
+    "fly",
     "make_expert",
     "make_pilot",
     "pilot_names",

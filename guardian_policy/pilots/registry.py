@@ -79,11 +79,15 @@ def make_expert(env: Any, **kwargs: Any) -> Pilot:
     expert_cls = resolve(spec.expert)
     if hasattr(expert_cls, "for_env"):  # experts that read the env's action scaling
         return expert_cls.for_env(env, **kwargs)
-    dt, _ = env_timing(env)
+    # an expert that takes a control rate gets the env's; a constructor's own TypeError
+    # (a bad keyword of the caller's) stays visible
     try:
-        return expert_cls(rate_hz=1.0 / dt, **kwargs)
-    except TypeError:
-        return expert_cls(**kwargs)
+        takes_rate = "rate_hz" in inspect.signature(expert_cls).parameters
+    except (TypeError, ValueError):  # builtins without a signature
+        takes_rate = False
+    if takes_rate and "rate_hz" not in kwargs:
+        kwargs = {**kwargs, "rate_hz": 1.0 / env_timing(env)[0]}
+    return expert_cls(**kwargs)
 
 
 PilotFactory = Callable[..., Any]

@@ -17,6 +17,9 @@ from typing import Any
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+"""The shipped policies, one folder each (installed with the package)."""
+
 HUB_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*/[A-Za-z0-9][A-Za-z0-9_.\-]*")
 """What a Hub model id may be: ``org/name``, exactly one ``/`` (``..`` is refused apart)."""
 MODEL_CARD_NAME = "README.md"
@@ -421,8 +424,6 @@ def main(argv: list[str] | None = None) -> None:
     """``python -m guardian_policy.policies.hub [FOLDER ...]``: write the model cards of
     saved-policy folders (default: every shipped policy)."""
     import argparse
-
-    from guardian_policy.policies.modeling_guardian import PRETRAINED_DIR
 
     parser = argparse.ArgumentParser(description=main.__doc__.split("\n")[0])
     parser.add_argument("folders", nargs="*", help="saved-policy folders (default: the shipped ones)")

@@ -32,7 +32,13 @@ from guardian_policy.policies import hub
 from guardian_policy.policies.action_heads import build_action_head
 from guardian_policy.policies.backbone import ConvBackbone
 from guardian_policy.policies.configuration_guardian import GuardianConfig
-from guardian_policy.policies.hub import MODEL_CARD_NAME, check_hub_id, hub_snapshot, is_hub_id
+from guardian_policy.policies.hub import (
+    MODEL_CARD_NAME,
+    PRETRAINED_DIR,
+    check_hub_id,
+    hub_snapshot,
+    is_hub_id,
+)
 from guardian_policy.policies.recurrent import (
     CfCCore,
     LSTMCore,
@@ -49,7 +55,6 @@ from guardian_policy.utils.files import file_sha256, read_json
 CONFIG_NAME = "config.json"
 WEIGHTS_NAME = "model.safetensors"
 PICKLE_SUFFIXES = (".pt", ".pth", ".bin", ".ckpt", ".pkl", ".pickle")
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 CHECKSUM_FIELD = "weights_sha256"
 """Field of ``config.json``: the hex SHA-256 of ``model.safetensors``, checked on load."""
 SHIPPED_NAME = re.compile(r"[A-Za-z0-9_\-]+")

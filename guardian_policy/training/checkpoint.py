@@ -36,6 +36,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from guardian_policy.policies.modeling_guardian import (
+    WEIGHTS_NAME,
+    checkpoint_name,
+    load_weights_into,
+    read_config,
+    read_weights,
+)
 from guardian_policy.utils.files import atomic_write_text, file_sha256, read_json
 
 STATE_NAME = "training_state.pt"
@@ -154,8 +161,6 @@ def mark_best(run_dir: str | Path, checkpoint: str | Path, record: dict[str, Any
 
 def read_pointer(run_dir: str | Path, which: str = "last") -> dict[str, Any] | None:
     """``last.json`` / ``best.json`` of a run with ``path`` made absolute, or None."""
-    from guardian_policy.policies.modeling_guardian import checkpoint_name
-
     p = Path(run_dir) / CHECKPOINTS / f"{which}.json"
     if not p.is_file():
         return None
@@ -186,13 +191,6 @@ def load_checkpoint(
     With ``ema`` (a policy of the same architecture), the checkpoint's weights go into it and
     the training weights kept by :func:`save_checkpoint` into ``policy``.
     """
-    from guardian_policy.policies.modeling_guardian import (
-        WEIGHTS_NAME,
-        load_weights_into,
-        read_config,
-        read_weights,
-    )
-
     path = Path(path)
     if not (path / STATE_NAME).is_file():
         raise FileNotFoundError(f"path must be a checkpoint folder with {STATE_NAME}. Got {path}.")

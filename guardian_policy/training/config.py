@@ -44,6 +44,7 @@ from typing import Any
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.policies.configuration_guardian import GuardianConfig
+from guardian_policy.utils.recipes import parse_recipe
 
 TEST_SEEDS = range(0, 100)
 EXPERT_TUNING_SEEDS_FROM = 10_000
@@ -262,3 +263,13 @@ class TrainConfig:
             raise ValueError(f"num_threads must be >= 0. Got {self.num_threads}.")
         if self.resume and self.overwrite:
             raise ValueError("resume and overwrite must not both be true. Got both.")
+
+
+def parse_config(argv: list[str]) -> TrainConfig:
+    """TrainConfig from ``[RECIPE, --overrides...]``; a bare ``--resume`` means ``--resume=true``.
+
+    Raises:
+        FileNotFoundError: ``RECIPE`` is not a file.
+        RecipeError: naming the unknown or invalid field (and the recipe).
+    """
+    return parse_recipe(TrainConfig, argv, flags=("resume",))

@@ -39,10 +39,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+import draccus
+
 from guardian_policy.envs.spec import find_env_spec
+from guardian_policy.policies.modeling_guardian import resolve_pretrained
 from guardian_policy.recording.augment import AugmentConfig
 from guardian_policy.recording.config import RecordConfig
+from guardian_policy.recording.record import run as run_recording
+from guardian_policy.recording.recorder import resume_plan
 from guardian_policy.training.config import TEST_SEEDS, TrainConfig
+from guardian_policy.training.loop import train as run_training
 from guardian_policy.utils.recipes import RecipeError, parse_recipe, run_recipe_command
 
 __all__ = ["DaggerConfig", "dagger_seeds", "RoundPlan", "main", "parse_config", "plan", "run"]
@@ -248,8 +254,6 @@ def _with_overrides(base: T, overrides: list[str], where: str) -> T:
     """``base`` with ``--a.b=value`` overrides applied by the recipe parser (a copy if none)."""
     if not overrides:
         return copy.deepcopy(base)
-    import draccus
-
     fd, path = tempfile.mkstemp(suffix=".yaml", prefix="dagger-round-")
     try:
         with os.fdopen(fd, "w") as f:
@@ -328,8 +332,6 @@ def _training_done(cfg: TrainConfig) -> bool:
 def _recording_done(cfg: RecordConfig) -> bool:
     """Whether ``cfg.dataset.root`` holds every episode of ``cfg`` (raises FileExistsError,
     as the recorder does, for a folder of another recording)."""
-    from guardian_policy.recording.recorder import resume_plan
-
     root = Path(cfg.dataset.root)
     if not root.exists():
         return False
@@ -338,8 +340,6 @@ def _recording_done(cfg: RecordConfig) -> bool:
 
 
 def _check_learner(cfg: DaggerConfig, k: int) -> None:
-    from guardian_policy.policies.modeling_guardian import resolve_pretrained
-
     path = cfg.learner_dir(k)
     try:
         resolve_pretrained(path)
@@ -387,9 +387,7 @@ def run(cfg: DaggerConfig, command: str | None = None) -> list[dict[str, Any]]:
             if status == "ran":
                 _check_learner(cfg, k)
                 _say(cfg, k, what)
-                from guardian_policy.recording.record import run as record
-
-                summary = record(rec, command=f"{command}  # round {k}: recording")
+                summary = run_recording(rec, command=f"{command}  # round {k}: recording")
                 if summary.interrupted:
                     # the recorder stopped on a signal, keeping its episodes: no round trains
                     # on an unfinished recording
@@ -405,9 +403,7 @@ def run(cfg: DaggerConfig, command: str | None = None) -> list[dict[str, Any]]:
         if status == "ran":
             resume = Path(tr.output_dir).exists()
             _say(cfg, k, what + (": resuming" if resume else ""))
-            from guardian_policy.training.loop import train
-
-            train(dataclasses.replace(tr, resume=resume), command=f"{command}  # round {k}")
+            run_training(dataclasses.replace(tr, resume=resume), command=f"{command}  # round {k}")
         else:
             _say(cfg, k, f"{what}: {'done, skipped' if status == 'done' else 'to do'}")
         steps.append({"round": k, "step": "train", "path": tr.output_dir, "status": status})

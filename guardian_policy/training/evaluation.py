@@ -45,9 +45,19 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+import torch
+from tqdm import tqdm
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
+from guardian_policy.pilots import NetworkPilot, make_expert
+from guardian_policy.pilots.flight import fly as fly_pilot
+from guardian_policy.pilots.flight import info_figures
+from guardian_policy.policies import GuardianPolicy
+from guardian_policy.policies.modeling_guardian import resolve_pretrained
+from guardian_policy.training.config import parse_config
+from guardian_policy.utils.env_ids import check_env_id
 from guardian_policy.utils.machine import kernel_fingerprint
 from guardian_policy.utils.stats import wilson_interval
 
@@ -116,19 +126,12 @@ def summarize(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def fly(pilot: Any, env: Any, seed: int, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One episode of ``pilot`` in ``env`` from ``seed`` (see :func:`guardian_policy.pilots.flight.fly`)."""
-    from guardian_policy.pilots.flight import fly as fly_pilot
-
     return fly_pilot(pilot, env, seed, options=options)[0]
 
 
 def make_eval_env(env_id: str, env_kwargs: dict[str, Any] | None = None):
     """``gymnasium.make(env_id, **env_kwargs)`` after registering the package's envs; ``env_id``
     must be registered or import a trusted module (:func:`~guardian_policy.utils.env_ids.check_env_id`)."""
-    import gymnasium as gym
-
-    import guardian_policy.envs  # noqa: F401  (registers guardian_policy/CanyonRun-v0, ...)
-    from guardian_policy.utils.env_ids import check_env_id
-
     return gym.make(check_env_id(env_id), **(env_kwargs or {}))
 
 
@@ -143,8 +146,6 @@ def reported_figures(env_id: str, env_kwargs: dict[str, Any] | None = None, seed
                      options: Mapping[str, Any] | None = None) -> list[str]:
     """The figures an evaluation on ``env_id`` will report, from one ``reset``'s info
     (what the env declares), without flying."""
-    from guardian_policy.pilots.flight import info_figures
-
     env = make_eval_env(env_id, env_kwargs)
     try:
         _, info = (env.reset(seed=int(seed)) if options is None
@@ -160,8 +161,6 @@ def image_key(env: Any, image_shape: Sequence[int] | None, observation_key: str 
     ``observation_key`` if given (checked against the env's Dict observation), else the one
     entry shaped ``image_shape``; None for a non-Dict observation (the array itself).
     """
-    import gymnasium as gym
-
     space = env.observation_space
     if not isinstance(space, gym.spaces.Dict):
         return observation_key
@@ -211,8 +210,6 @@ def evaluate_policy(
         ``success_rate`` and its Wilson interval, ``max_deviation``, ``max_speed``, no
         waypoints), ``mean_steps``, ``wall_s`` and ``per_episode`` (the records).
     """
-    import torch
-    from tqdm import tqdm
 
     seeds = [int(s) for s in seeds]
     if not seeds:
@@ -223,8 +220,6 @@ def evaluate_policy(
     was_training = False
     try:
         if isinstance(policy, torch.nn.Module):
-            from guardian_policy.pilots import NetworkPilot
-
             config = getattr(policy, "config", None)
             key = image_key(env, getattr(config, "image_shape", None), observation_key)
             was_training = policy.training
@@ -264,13 +259,9 @@ def policy_env(name_or_path: str) -> dict[str, Any] | None:
     evaluation CLI flies a policy on it unless told otherwise, so that a policy trained on a
     non-default sensor (``ray_supersample``, ``fov_deg``) is not scored on images it never saw.
     """
-    from guardian_policy.policies.modeling_guardian import resolve_pretrained
-
     folder = resolve_pretrained(name_or_path)
     recipe, summary = folder / "train_config.yaml", folder / "training_summary.json"
     if recipe.is_file():
-        from guardian_policy.training.train import parse_config
-
         ev = parse_config([str(recipe)]).eval
         env: Mapping[str, Any] | None = {"env_id": ev.env_id, "env_kwargs": ev.env_kwargs,
                                          "reset_options": ev.reset_options}
@@ -324,14 +315,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.mode is not None:
         env_kwargs["mode"] = args.mode
     if args.policy == "expert":
-        from guardian_policy.pilots.registry import make_expert
-
         env = make_eval_env(args.env_id, env_kwargs)
         policy: Any = make_expert(env, **(args.expert_kwargs or {}))
         env.close()
     else:
-        from guardian_policy.policies import GuardianPolicy
-
         policy = GuardianPolicy.from_pretrained(args.policy, write_saliency=False)
     seeds = range(args.first_seed, args.first_seed + args.episodes)
     out = evaluate_policy(policy, seeds, env_id=args.env_id, env_kwargs=env_kwargs,

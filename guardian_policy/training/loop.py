@@ -23,13 +23,25 @@ import time
 from pathlib import Path
 from typing import Any
 
+import draccus
 import torch
+from accelerate import Accelerator
+from accelerate.utils import set_seed
 from torch import nn
+from tqdm import tqdm
 
+from guardian_policy.data.loading import SequenceDataset, concat_frames, load_frames, split_episodes
+from guardian_policy.policies import GuardianPolicy
 from guardian_policy.policies.action_heads import masked_mse
 from guardian_policy.training import checkpoint as ckpt
 from guardian_policy.training.augment import augment_images
 from guardian_policy.training.config import METRICS, TrainConfig
+from guardian_policy.training.evaluation import (
+    episode_options,
+    evaluate_policy,
+    figure_names,
+    reported_figures,
+)
 from guardian_policy.training.sampling import StepBatchSampler
 
 
@@ -129,8 +141,6 @@ def check_eval_metric(cfg: TrainConfig) -> None:
     :func:`~guardian_policy.training.evaluation.reported_figures`), so a forest recipe
     asking for ``waypoint_fraction`` fails now rather than at the first evaluation.
     """
-    from guardian_policy.training.evaluation import episode_options, reported_figures
-
     e = cfg.eval
     figures = reported_figures(e.env_id, e.env_kwargs, e.first_seed, episode_options(e.reset_options, 0))
     if e.metric not in figures:
@@ -190,8 +200,6 @@ def _initial_weights(cfg: TrainConfig) -> dict[str, torch.Tensor] | None:
     is the recipe's policy."""
     if not cfg.init_from:
         return None
-    from guardian_policy.policies import GuardianPolicy
-
     start = GuardianPolicy.from_pretrained(cfg.init_from, write_saliency=False)
     theirs, ours = start.config.to_dict(), cfg.policy.to_dict()
     if theirs != ours:
@@ -212,20 +220,6 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     Returns:
         the content of ``final_metrics.json`` (also written into ``cfg.output_dir``).
     """
-    import draccus
-    from accelerate import Accelerator
-    from accelerate.utils import set_seed
-    from tqdm import tqdm
-
-    from guardian_policy.data.loading import (
-        SequenceDataset,
-        concat_frames,
-        load_frames,
-        split_episodes,
-    )
-    from guardian_policy.policies import GuardianPolicy
-    from guardian_policy.training.evaluation import evaluate_policy, figure_names
-
     t_start = time.perf_counter()
     eval_key = cfg.eval.observation_key or cfg.data.image_name
     if cfg.eval.episodes:

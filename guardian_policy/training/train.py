@@ -19,34 +19,21 @@ The canyon guardians' rounds (behaviour cloning, then DAgger) run as one command
 
 from __future__ import annotations
 
-import os
 import shlex
 import sys
 from typing import Any
 
-from guardian_policy.training.config import TrainConfig
-from guardian_policy.utils.recipes import RecipeError, parse_recipe, run_recipe_command
+from guardian_policy.training.config import parse_config
+from guardian_policy.training.loop import train
+from guardian_policy.utils.recipes import RecipeError, run_recipe_command
 
 __all__ = ["RecipeError", "main", "parse_config", "run"]
 
 USAGE = "usage: guardian-policy train RECIPE.yaml [--a.b=value ...] [--resume]  (--help: fields)"
 
 
-def parse_config(argv: list[str]) -> TrainConfig:
-    """TrainConfig from ``[RECIPE, --overrides...]``; a bare ``--resume`` means ``--resume=true``.
-
-    Raises:
-        FileNotFoundError: ``RECIPE`` is not a file.
-        RecipeError: naming the unknown or invalid field (and the recipe).
-    """
-    return parse_recipe(TrainConfig, argv, flags=("resume",))
-
-
 def run(argv: list[str], command: str | None = None) -> dict[str, Any]:
     """Parse ``argv`` and train; return the final metrics."""
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    from guardian_policy.training.loop import train
-
     cfg = parse_config(argv)
     return train(cfg, command=command or "guardian-policy train " + shlex.join(argv))
 
