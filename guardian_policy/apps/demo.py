@@ -32,6 +32,8 @@ import numpy as np
 
 from guardian_policy.apps.fly import EpisodeResult, fly_episode, fly_many
 from guardian_policy.envs import CANYON_RUN_ID, FOREST_TARGET_ID
+from guardian_policy.experiment.envs import experiment_env
+from guardian_policy.pilots import load_profiles
 from guardian_policy.utils.stats import wilson_interval
 
 #: ``--env`` name -> gymnasium id (the short names ``guardian-policy play`` takes)
@@ -189,9 +191,6 @@ def run_demo(out: str | Path | None = None, episodes: int | None = None, seed: i
     Raises:
         ValueError: ``env`` is not a name of :data:`ENVS`, or ``episodes`` is not positive.
     """
-    from guardian_policy.experiment.envs import experiment_env
-    from guardian_policy.pilots import load_profiles
-
     if env not in ENVS:
         raise ValueError(f"env must be one of {sorted(ENVS)}. Got {env!r}.")
     episodes = 20 if episodes is None else int(episodes)

@@ -12,6 +12,9 @@ from dataclasses import asdict, dataclass
 
 import gymnasium as gym
 
+from guardian_policy.pilots import make_pilot
+from guardian_policy.pilots.flight import fly
+
 
 @dataclass
 class EpisodeResult:
@@ -35,9 +38,6 @@ def fly_episode(env_id: str, pilot_name: str, seed: int, env_kwargs: dict | None
                 trace: bool = False) -> tuple[EpisodeResult, dict | None]:
     """One flight of ``pilot_name`` on world ``seed``; with ``trace`` also per-step arrays."""
     import guardian_policy.envs  # noqa: F401 (registers the envs in worker processes)
-    from guardian_policy.pilots import make_pilot
-    from guardian_policy.pilots.flight import fly
-
     env = gym.make(env_id, **(env_kwargs or {}))
     try:
         record, log = fly(make_pilot(pilot_name, env), env, seed, trace=trace)

@@ -16,7 +16,13 @@ from pathlib import Path
 
 import gymnasium as gym
 
+from guardian_policy.apps.hud import HUD
+from guardian_policy.coop.gym_wrapper import SharedAutonomyWrapper
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID, IMAGE_KEY
+from guardian_policy.pilots.human_input import JoystickPilot, KeyboardPilot
+from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
+from guardian_policy.policies import GuardianPolicy
+from guardian_policy.recording.live_recording import FlightRecorder
 
 ENVS = {"canyon": CANYON_RUN_ID}
 KEYS = {"left", "right", "up", "down"}
@@ -44,11 +50,6 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
     import pygame
 
     import guardian_policy.envs  # noqa: F401 (registers the envs)
-    from guardian_policy.coop.gym_wrapper import SharedAutonomyWrapper
-    from guardian_policy.pilots.human_input import JoystickPilot, KeyboardPilot
-    from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
-    from guardian_policy.policies import GuardianPolicy
-
     if env_name not in ENVS:
         raise ValueError(f"env_name must be one of {sorted(ENVS)}. Got {env_name!r}.")
     if gaze not in ("mouse", "lsl", "none"):
@@ -62,8 +63,6 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
     dt = float(env.unwrapped.dt)
 
     pygame.init()
-    from guardian_policy.apps.hud import HUD
-
     obs_hw = env.observation_space[IMAGE_KEY].shape[1:]
     hud = HUD(obs_hw, scale=scale, chase_size=(480, 360) if chase else None)
     screen = pygame.display.set_mode(hud.size)
@@ -91,8 +90,6 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
     wrapped = SharedAutonomyWrapper(env, policy, pilot)
     recorder = None
     if record is not None:
-        from guardian_policy.recording.live_recording import FlightRecorder
-
         recorder = FlightRecorder(Path(record), env, fps=round(1.0 / dt), pilot_name="human")
     obs, info = wrapped.reset(seed=seed)
     if recorder is not None:

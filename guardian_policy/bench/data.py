@@ -35,6 +35,13 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from guardian_policy.bench.timing import format_table, time_calls
+from guardian_policy.data import SequenceDataset, make_dataloader
+from guardian_policy.data.loading import load_frames, open_dataset
+from guardian_policy.pilots import make_pilot, reset_pilot
+from guardian_policy.policies import GuardianConfig, GuardianPolicy
+from guardian_policy.recording.record import parse_config, run
+from guardian_policy.recording.recorder import make_env
+from guardian_policy.recording.toy import toy_record_config
 
 
 def _canyon_available() -> bool:
@@ -67,12 +74,8 @@ CANYON_OVERRIDES: tuple[str, ...] = (
 
 
 def _record_config(root: str, episodes: int, max_steps: int, canyon: bool):
-    from guardian_policy.recording.toy import toy_record_config
-
     if not canyon:
         return toy_record_config(root, episodes=episodes, max_steps=max_steps)
-    from guardian_policy.recording.record import parse_config
-
     return parse_config([
         *CANYON_OVERRIDES,
         f"--dataset.root={root}",
@@ -85,9 +88,6 @@ def _record_config(root: str, episodes: int, max_steps: int, canyon: bool):
 def _env_pilot_rate(cfg, steps: int) -> float:
     """Frames/s of env.step + pilot.act alone (no dataset)."""
     import numpy as np
-
-    from guardian_policy.pilots import make_pilot, reset_pilot
-    from guardian_policy.recording.recorder import make_env
 
     env = make_env(cfg.env)
     pilot = make_pilot(cfg.pilot.name, env, profile=cfg.pilot.profile, **cfg.pilot.kwargs)
@@ -110,8 +110,6 @@ def _record_figures(root: str, episodes: int, max_steps: int, canyon: bool, env_
     """Env-only and full-recorder frames/s (run in a child process)."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import lerobot.datasets.lerobot_dataset  # noqa: F401  (imports are not recording time)
-
-    from guardian_policy.recording.record import run
 
     cfg = _record_config(root, episodes, max_steps, canyon)
     out = {"env_pilot_frames_per_s": _env_pilot_rate(cfg, env_steps)}
@@ -141,8 +139,6 @@ def _train_step_fn(batch: int, seq_len: int, device: str = "cpu"):
     import torch
     from tensordict import TensorDict
     from torchrl.modules import set_recurrent_mode
-
-    from guardian_policy.policies import GuardianConfig, GuardianPolicy
 
     config = GuardianConfig()
     policy = GuardianPolicy(config, write_saliency=False).to(device)
@@ -198,9 +194,6 @@ def main(argv: list[str] | None = None) -> dict:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
 
-    from guardian_policy.data import SequenceDataset, make_dataloader
-    from guardian_policy.data.loading import load_frames
-
     canyon = _canyon_available() and not args.toy
     env_name = "CanyonRun + expert" if canyon else "toy env + toy pilot"
     rows, figures = [], {"env": env_name, "threads": torch.get_num_threads()}
@@ -234,8 +227,6 @@ def main(argv: list[str] | None = None) -> dict:
         class _Shape:  # take the dataset's own image shape (toy data is smaller)
             image_shape = None
             action_dim = None
-
-        from guardian_policy.data.loading import open_dataset
 
         lr = open_dataset(source)
         _Shape.image_shape = tuple(lr.meta.features[f"observation.images.{image_name}"]["shape"])

@@ -26,6 +26,9 @@ from typing import Any
 import numpy as np
 
 from guardian_policy.bench.timing import time_expert_steps
+from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
+from guardian_policy.envs.canyon.expert import CanyonExpert
+from guardian_policy.envs.canyon.vector import CanyonVectorEnv
 
 ENVS = ("canyon",)
 
@@ -33,9 +36,6 @@ ENVS = ("canyon",)
 def bench_canyon(steps: int = 5000, seed: int = 0, control_rate: float = 20.0,
                  mode: str = "regular", resets: int = 5) -> dict[str, Any]:
     """Benchmark CanyonRun; returns the figures printed by :func:`main`."""
-    from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
-    from guardian_policy.envs.canyon.expert import CanyonExpert
-
     if steps < 1 or resets < 1:
         raise ValueError(f"steps and resets must be positive. Got steps={steps}, "
                          f"resets={resets}.")
@@ -124,10 +124,6 @@ def bench_canyon_batch(batches: tuple[int, ...] = (1, 8, 50), steps: int = 1500,
     Returns ``single`` (steps per CPU-s, one per round) and per ``N``: aircraft-steps per
     CPU-s per round and their ratios to the single env's in the same round.
     """
-    from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
-    from guardian_policy.envs.canyon.expert import CanyonExpert
-    from guardian_policy.envs.canyon.vector import CanyonVectorEnv
-
     if steps < 1 or rounds < 1 or not batches or min(batches) < 1:
         raise ValueError(f"steps, rounds and every batch must be positive. Got steps={steps}, "
                          f"rounds={rounds}, batches={batches}.")

@@ -33,6 +33,10 @@ import time  # noqa: E402
 from typing import Any  # noqa: E402
 
 from guardian_policy.bench.timing import format_table, time_calls, time_expert_steps  # noqa: E402
+from guardian_policy.coop.qp_layer import CooperativeQP  # noqa: E402
+from guardian_policy.envs.forest.expert import ForestExpert  # noqa: E402
+from guardian_policy.envs.forest.forest_target import ForestTargetEnv  # noqa: E402
+from guardian_policy.policies import GuardianConfig, GuardianPolicy  # noqa: E402
 
 RESOLUTIONS = ((144, 256), (72, 128))
 TARGET_FPS = 50.0  # frames per CPU-second at 144x256
@@ -40,9 +44,6 @@ TARGET_FPS = 50.0  # frames per CPU-second at 144x256
 
 def _poses(seed: int, n: int) -> list[tuple[Any, Any]]:
     """``n`` camera poses (position, rotation) along an expert flight of forest ``seed``."""
-    from guardian_policy.envs.forest.expert import ForestExpert
-    from guardian_policy.envs.forest.forest_target import ForestTargetEnv
-
     env = ForestTargetEnv(resolution=(9, 16))
     expert = ForestExpert()
     obs, info = env.reset(seed=seed, options={"start": 0})
@@ -58,8 +59,6 @@ def _poses(seed: int, n: int) -> list[tuple[Any, Any]]:
 
 def bench_frames(seed: int = 0, repeats: int = 7, n_poses: int = 40) -> dict[str, Any]:
     """Camera frames per second at :data:`RESOLUTIONS`, interleaved over the same poses."""
-    from guardian_policy.envs.forest.forest_target import ForestTargetEnv
-
     poses = _poses(seed, n_poses)
     cams, fns = {}, {}
     for rows, cols in RESOLUTIONS:
@@ -93,9 +92,6 @@ def bench_frames(seed: int = 0, repeats: int = 7, n_poses: int = 40) -> dict[str
 def bench_steps(resolution: tuple[int, int], steps: int = 300, seed: int = 0,
                 resets: int = 3) -> dict[str, Any]:
     """``env.step`` rate with the expert flying at ``resolution``; reset costs."""
-    from guardian_policy.envs.forest.expert import ForestExpert
-    from guardian_policy.envs.forest.forest_target import ForestTargetEnv
-
     if steps < 1 or resets < 1:
         raise ValueError(f"steps and resets must be positive. Got steps={steps}, "
                          f"resets={resets}.")
@@ -139,9 +135,6 @@ def bench_control_step(repeats: int) -> dict[str, dict[str, float]]:
     conv forward alone, forward + VisualBackProp, and forward + VBP + the cooperative QP
     (model-free, 4 commands), one flight (batch 1), one thread."""
     import torch
-
-    from guardian_policy.coop.qp_layer import CooperativeQP
-    from guardian_policy.policies import GuardianConfig, GuardianPolicy
 
     torch.set_num_threads(1)
     qp = CooperativeQP(10, Q_h=torch.ones(4), Q_G=50 * torch.ones(4), u_min=-torch.ones(4), u_max=torch.ones(4))

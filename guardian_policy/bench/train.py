@@ -23,15 +23,16 @@ from pathlib import Path
 from typing import Any
 
 from guardian_policy.bench.timing import format_table, time_calls
+from guardian_policy.data.loading import SequenceDataset, load_frames
+from guardian_policy.policies import GuardianConfig, GuardianPolicy
+from guardian_policy.training.augment import augment_images
+from guardian_policy.training.config import AugmentConfig
+from guardian_policy.training.loop import BehaviourCloning, loss_mask
+from guardian_policy.training.sampling import StepBatchSampler
 
 
 def _step_fn(head: str, batch: dict[str, Any]):
     import torch
-
-    from guardian_policy.policies import GuardianConfig, GuardianPolicy
-    from guardian_policy.training.augment import augment_images
-    from guardian_policy.training.config import AugmentConfig
-    from guardian_policy.training.loop import BehaviourCloning, loss_mask
 
     torch.manual_seed(0)
     policy = GuardianPolicy(GuardianConfig(head=head), write_saliency=False)
@@ -74,9 +75,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         )
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
-
-    from guardian_policy.data.loading import SequenceDataset, load_frames
-    from guardian_policy.training.sampling import StepBatchSampler
 
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     t0 = time.perf_counter()

@@ -18,6 +18,7 @@ from pathlib import Path
 from guardian_policy.data import features as F
 from guardian_policy.data.features import IMAGE_QUANTIZATION
 from guardian_policy.data.metadata import read_episode_meta, read_recording_meta
+from guardian_policy.utils.files import atomic_write_text
 
 CARD_NAME = "README.md"
 LICENSE = "apache-2.0"
@@ -85,8 +86,6 @@ def dataset_card(root: str | Path, command: str | None = None, title: str | None
 
 def write_dataset_card(root: str | Path, command: str | None = None, title: str | None = None) -> Path:
     """Write :func:`dataset_card` to ``root/README.md``; returns its path."""
-    from guardian_policy.utils.files import atomic_write_text
-
     path = Path(root) / CARD_NAME
     atomic_write_text(path, dataset_card(root, command, title))
     return path

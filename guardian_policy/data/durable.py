@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from guardian_policy.data.metadata import EPISODES_META
-from guardian_policy.utils.files import atomic_write_text, fsync_path
+from guardian_policy.utils.files import atomic_write_text, fsync_path, read_json
 
 COMMIT_META = "meta/guardian_commit.json"
 """The commit point: ``episodes``, ``frames``, ``info`` and ``stats`` at the last commit."""
@@ -119,8 +119,6 @@ def _write_commit(root: Path, info: dict[str, Any], stats_path: Path) -> None:
 
 def read_commit(root: str | Path) -> dict[str, Any] | None:
     """The commit point of a recording at ``root``; None if no episode was committed."""
-    from guardian_policy.utils.files import read_json
-
     path = Path(root) / COMMIT_META
     return read_json(path) if path.is_file() else None
 

@@ -50,6 +50,7 @@ import torch
 from guardian_policy.data import features as F
 from guardian_policy.data.durable import COMMIT_META
 from guardian_policy.data.video import VIDEO_BACKEND, read_video_column
+from guardian_policy.utils.checks import check_tensor
 
 OBSERVATION, ACTION, IS_INIT, MASK = "observation", "action", "is_init", "mask"
 EPISODE_INDEX, FRAME_INDEX, STATE, GAZE = "episode_index", "frame_index", "state", "gaze"
@@ -470,8 +471,6 @@ def batch_to_tensordict(batch: dict[str, torch.Tensor], observation_key: str = O
     ``observation`` is renamed to ``observation_key`` (the policy config's key).
     """
     from tensordict import TensorDict
-
-    from guardian_policy.utils.checks import check_tensor
 
     obs = check_tensor("batch['observation']", batch.get(OBSERVATION), ndim=5, finite=False)
     data = dict(batch)

@@ -25,12 +25,15 @@ import torch
 from guardian_policy.attention.analysis import mass_near, saliency_entropy, stability_under_noise
 from guardian_policy.envs.canyon.spec import IMAGE_KEY
 from guardian_policy.experiment.config import ExperimentConfig
+from guardian_policy.experiment.plots import plot_saliency_pairs
+from guardian_policy.experiment.runner import make_env
 from guardian_policy.experiment.stats import (
     bootstrap_ci,
     cliffs_delta,
     cluster_bootstrap_ci,
     paired_hodges_lehmann,
 )
+from guardian_policy.pilots import make_expert
 from guardian_policy.policies.modeling_guardian import GuardianPolicy
 
 EXAMPLES_FILE = "saliency_cfc_vs_lstm.png"
@@ -41,9 +44,6 @@ def collect_frames(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
     """Observations (N, 3, H, W) and state vectors (N, S) of the expert's flights with a
     waypoint in view (ray-image channel 1, at most ``analysis.max_waypoint_px`` pixels of it),
     every ``analysis.every``-th such frame."""
-    from guardian_policy.experiment.runner import make_env
-    from guardian_policy.pilots import make_expert
-
     a = cfg.analysis
     env = make_env(cfg)
     images, states = [], []
@@ -112,8 +112,6 @@ def compare_saliency(cfg: ExperimentConfig, out: Path) -> dict[str, Any]:
         FileNotFoundError: one of the policies is neither shipped nor a folder.
     """
     from scipy.stats import wilcoxon
-
-    from guardian_policy.experiment.plots import plot_saliency_pairs
 
     a = cfg.analysis
     models = {"cfc": GuardianPolicy.from_pretrained(cfg.guardian).eval(),

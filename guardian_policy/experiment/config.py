@@ -8,7 +8,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
+from guardian_policy.experiment.envs import experiment_env
 from guardian_policy.experiment.summary import CONDITIONS
+from guardian_policy.pilots import pilot_names
 
 
 @dataclass
@@ -171,8 +173,6 @@ class ExperimentConfig:
     """Stop after writing ``tuning.json`` (how the recipe's gating values were chosen)."""
 
     def __post_init__(self) -> None:
-        from guardian_policy.experiment.envs import experiment_env
-
         unknown = [c for c in self.conditions if c not in CONDITIONS]
         if unknown:
             raise ValueError(f"conditions must be among {list(CONDITIONS)}. Got unknown {unknown}.")
@@ -194,8 +194,6 @@ class ExperimentConfig:
             raise ValueError(f"workers must be >= 1. Got {self.workers}.")
         if not self.profiles:
             raise ValueError("profiles must name at least one pilot profile.")
-        from guardian_policy.pilots import pilot_names
-
         known = pilot_names()
         unknown_profiles = [p for p in self.profiles if p not in known]
         if unknown_profiles:
@@ -215,6 +213,4 @@ class ExperimentConfig:
     @property
     def control_rate(self) -> float:
         """Control steps per second (Hz): ``env_kwargs["control_rate"]`` or the env's default."""
-        from guardian_policy.experiment.envs import experiment_env
-
         return float(self.env_kwargs.get("control_rate", experiment_env(self.env_id).default_control_rate))

@@ -14,6 +14,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from guardian_policy.envs.spec import registered_envs
+from guardian_policy.experiment.envs import paper_of
+from guardian_policy.experiment.report import markdown_report
 from guardian_policy.experiment.results import (
     EPISODES_FILE,
     RESERVED_KEYS,
@@ -21,6 +24,7 @@ from guardian_policy.experiment.results import (
     SWEEP_FILE,
     write_results,
 )
+from guardian_policy.experiment.run import paper_protocol
 from guardian_policy.experiment.summary import record_key
 from guardian_policy.utils.files import read_json_lines
 
@@ -141,9 +145,6 @@ def merge_runs(dirs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[st
 def env_summary_kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
     """``figures`` and ``paper`` of the run's env (by ``config["env_id"]``); none for an env
     with no registered :class:`~guardian_policy.envs.EnvSpec`."""
-    from guardian_policy.envs.spec import registered_envs
-    from guardian_policy.experiment.envs import paper_of
-
     env = registered_envs().get(str(config.get("env_id")).split(":")[-1])
     return {"figures": env.figures, "paper": paper_of(env)} if env is not None else {}
 
@@ -152,8 +153,6 @@ def main(argv: list[str] | None = None) -> int:
     """``guardian-policy experiment-merge DIR [DIR ...] --out DIR``: join runs split by seeds."""
     import argparse
     import sys
-
-    from guardian_policy.experiment.report import markdown_report
 
     ap = argparse.ArgumentParser(prog="guardian-policy experiment-merge",
                                  description="Merge experiment runs flown on disjoint seed ranges into "
@@ -164,8 +163,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         records = [r for d in args.dirs for r in read_json_lines(Path(d) / EPISODES_FILE)]
         config = json.loads((Path(args.dirs[0]) / RESULTS_FILE).read_text()).get("config", {})
-        from guardian_policy.experiment.run import paper_protocol
-
         extra = {"paper_protocol": paper_protocol(records, int(config.get("paper_first_seed", 0)),
                                                   int(config.get("paper_rounds", 10)),
                                                   env_summary_kwargs(config).get("figures", ()))}

@@ -39,9 +39,22 @@ from typing import Any
 
 import numpy as np
 
+from guardian_policy.experiment import plots
+from guardian_policy.experiment.attention_analysis import compare_saliency
 from guardian_policy.experiment.config import ExperimentConfig, GatingConfig
 from guardian_policy.experiment.envs import experiment_env, paper_of
+from guardian_policy.experiment.report import markdown_report
+from guardian_policy.experiment.results import write_results
 from guardian_policy.experiment.runner import NO_PROFILE, Cell, fly_cell
+from guardian_policy.experiment.summary import summarize, to_jsonable
+from guardian_policy.experiment.video import FlightVideoWriter
+from guardian_policy.policies.modeling_guardian import (
+    CHECKSUM_FIELD,
+    CONFIG_NAME,
+    WEIGHTS_NAME,
+    resolve_pretrained,
+)
+from guardian_policy.utils.files import file_sha256, read_json
 from guardian_policy.utils.processes import die_with_parent
 from guardian_policy.utils.recipes import RecipeError, parse_recipe
 
@@ -81,14 +94,6 @@ def _model_digest(name_or_path: str) -> str:
     ``config.json`` is hashed without its ``weights_sha256`` field (the weights are hashed
     themselves): a folder saved with the field keys its cells as it did before the field
     existed, so caches from then stay valid."""
-    from guardian_policy.policies.modeling_guardian import (
-        CHECKSUM_FIELD,
-        CONFIG_NAME,
-        WEIGHTS_NAME,
-        resolve_pretrained,
-    )
-    from guardian_policy.utils.files import file_sha256, read_json
-
     folder = resolve_pretrained(name_or_path)
     config = read_json(folder / CONFIG_NAME)
     if CHECKSUM_FIELD in config:
@@ -117,8 +122,6 @@ def _job(args: tuple) -> tuple[str, list[dict], dict | None]:
     torch.set_num_threads(1)
     on_step, writer = None, None
     if video:
-        from guardian_policy.experiment.video import FlightVideoWriter
-
         spec = experiment_env(cfg.env_id)
         writer = FlightVideoWriter(video, fps=int(round(cfg.control_rate)), scale=spec.video_scale,
                                    image=spec.video_image)
@@ -147,8 +150,6 @@ def _cell_checksum(records: list, trace: Any) -> str:
 
 
 def _save_cell(out: Path, cid: str, records: list[dict], trace: dict | None) -> None:
-    from guardian_policy.experiment.summary import to_jsonable
-
     d = out / CELLS_DIR
     d.mkdir(parents=True, exist_ok=True)
     tmp = d / f".{cid}.tmp"
@@ -162,8 +163,6 @@ def _cell_damage(data: Any, cell: Cell) -> str | None:
     """What is wrong with a cached cell's content for ``cell``, or None when it is sound.
 
     Cells written before they carried a ``checksum`` are checked for everything else."""
-    from guardian_policy.experiment.summary import to_jsonable
-
     if not isinstance(data, dict) or not isinstance(data.get("records"), list):
         return "it holds no records list"
     records, trace = data["records"], data.get("trace")
@@ -193,8 +192,6 @@ def _cell_damage(data: Any, cell: Cell) -> str | None:
 def _load_cell(out: Path, cid: str, cell: Cell) -> tuple[list[dict], dict | None] | None:
     """The cached cell ``cid``, or None when it is absent or damaged (with a warning naming
     the file: the cell is flown again and the file replaced)."""
-    from guardian_policy.utils.files import read_json
-
     path = out / CELLS_DIR / f"{cid}.json"
     if not path.is_file():
         return None
@@ -375,8 +372,6 @@ def plan(cfg: ExperimentConfig, gating: GatingConfig) -> tuple[list[Cell], list[
 
 def run_experiment(cfg: ExperimentConfig, command: str | None = None) -> dict[str, Any]:
     """Tune (where needed), fly, analyse and write everything into ``cfg.out``; return results."""
-    from guardian_policy.experiment.results import write_results
-
     t0 = time.perf_counter()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -415,8 +410,6 @@ def run_experiment(cfg: ExperimentConfig, command: str | None = None) -> dict[st
 def _recipe_tuning(cfg: ExperimentConfig, gating: GatingConfig) -> dict[str, Any]:
     """The tuning table behind the recipe's values (``tuning_table``), or just the values."""
     if cfg.tuning_table and Path(cfg.tuning_table).is_file():
-        from guardian_policy.utils.files import read_json
-
         table = read_json(cfg.tuning_table)
         table["source"] = cfg.tuning_table
         return table
@@ -427,8 +420,6 @@ def paper_protocol(records: list[dict], first_seed: int, rounds: int,
                    figures: tuple[str, ...] = ()) -> dict[str, Any]:
     """The paper's protocol inside the larger run: ``rounds`` seeds from ``first_seed``
     (``figures``: the env's field figures, :attr:`EnvSpec.figures <guardian_policy.envs.EnvSpec>`)."""
-    from guardian_policy.experiment.summary import summarize
-
     picked = [r for r in records if first_seed <= r["seed"] < first_seed + rounds]
     if not picked:
         return {}
@@ -440,8 +431,6 @@ def paper_protocol(records: list[dict], first_seed: int, rounds: int,
 def attention_analysis_or_none(cfg: ExperimentConfig, out: Path) -> dict[str, Any] | None:
     """The CfC-vs-LSTM analysis when it applies to the env and both policies load, else None
     (with the reason printed)."""
-    from guardian_policy.experiment.attention_analysis import compare_saliency
-
     if not experiment_env(cfg.env_id).attention_analysis or not cfg.guardian_lstm:
         return None
     try:
@@ -454,8 +443,6 @@ def attention_analysis_or_none(cfg: ExperimentConfig, out: Path) -> dict[str, An
 def write_plots(results: dict, out: Path, trace: dict | None, gating: GatingConfig,
                 analysis: dict | None, action_names: tuple[str, ...] = ("roll", "pitch")) -> list[Path]:
     """The experiment's PNGs; returns their paths."""
-    from guardian_policy.experiment import plots
-
     paths = [plots.plot_conditions(results, out / "conditions.png")]
     if plots.has_field_figures(results):
         paths.append(plots.plot_field_figures(results, out / "field_figures.png"))
@@ -486,8 +473,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"interrupted: finished cells are kept in {Path(cfg.out) / CELLS_DIR}; rerun the same "
               "command to continue", file=sys.stderr)
         return 130
-    from guardian_policy.experiment.report import markdown_report
-
     if cfg.tune_only:
         print(json.dumps(results["tuning"].get("chosen", {}), indent=2))
         print(f"wrote {cfg.out}/{TUNING_FILE} in {results['wall_s']:.0f} s")

@@ -65,10 +65,13 @@ from guardian_policy.keys import (
     INTERVENTION_KEY,
     IS_INIT_KEY,
     PILOT_ACTION_KEY,
+    PILOT_CENTER_KEY,
     PILOT_GAZE_KEY,
     SALIENCY_KEY,
 )
+from guardian_policy.pilots import make_pilot
 from guardian_policy.policies.modeling_guardian import GuardianPolicy
+from guardian_policy.utils.env_ids import check_env_id
 
 NO_PROFILE = "-"
 """Profile field of the guardian flying alone."""
@@ -126,8 +129,6 @@ def make_env(cfg: ExperimentConfig, render: bool = False):
     import gymnasium as gym
 
     import guardian_policy.envs  # noqa: F401  (registers the envs)
-    from guardian_policy.utils.env_ids import check_env_id
-
     check_env_id(cfg.env_id)
 
     kwargs = dict(cfg.env_kwargs)
@@ -225,8 +226,6 @@ def fly_cell(cfg: ExperimentConfig, cell: Cell, models: Models | None = None,
 
 
 def _fly(cfg, cell, models, envs, on_step):
-    from guardian_policy.pilots import make_pilot
-
     spec = experiment_env(cfg.env_id)
     n = len(cell.seeds)
     with_pilot = cell.condition != "guardian_alone"
@@ -331,8 +330,6 @@ def _finish_trace(ep: _Episode) -> dict:
 
 
 def _video_step(td: TensorDict, i: int, image: np.ndarray, inter: float, env: Any, t: float, cell: Cell) -> dict:
-    from guardian_policy.keys import PILOT_CENTER_KEY
-
     chase = env.render() if env.unwrapped.render_mode == "rgb_array" else None
     return {
         "observation": image,

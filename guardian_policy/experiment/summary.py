@@ -39,6 +39,7 @@ from guardian_policy.experiment.stats import (
     relative_risk,
     risk_difference,
 )
+from guardian_policy.training.evaluation import FIGURES
 
 CONDITIONS: tuple[str, ...] = (
     "pilot_alone",
@@ -234,8 +235,6 @@ def _lead_times(pilot_crashes: Mapping[tuple[str, int], float],
 
 def figure_record_key(name: str) -> str:
     """The record key a :data:`FIELD_FIGURES` figure reads (from the evaluation's FIGURES)."""
-    from guardian_policy.training.evaluation import FIGURES
-
     if name not in FIELD_FIGURES:
         raise ValueError(f"figures must be among {list(FIELD_FIGURES)}. Got {name!r}.")
     keys = next(k for n, k, _ in FIGURES if n == name)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
+from guardian_policy.utils.files import atomic_write_text, read_json
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 """The shipped policies, one folder each (installed with the package)."""
@@ -341,8 +342,6 @@ def folder_model_card(folder: str | Path, repo_id: str | None = None) -> str:
     Raises:
         FileNotFoundError: ``folder`` has no ``config.json``.
     """
-    from guardian_policy.utils.files import read_json
-
     folder = Path(folder)
     if not (folder / "config.json").is_file():
         raise FileNotFoundError(f"folder must be a saved policy with config.json. Got {str(folder)!r}.")
@@ -359,8 +358,6 @@ def upload_card(repo_id: str, config: Any, saved: Path, source: Path | None) -> 
     up, else the card generated from its training summary; weights changed since (a
     fine-tuned copy), or no such folder: the architecture card for ``repo_id``.
     """
-    from guardian_policy.utils.files import read_json
-
     if source is not None and (source / "config.json").is_file():
         ours = read_json(saved / "config.json").get("weights_sha256")
         if ours is not None and read_json(source / "config.json").get("weights_sha256") == ours:
@@ -373,8 +370,6 @@ def upload_card(repo_id: str, config: Any, saved: Path, source: Path | None) -> 
 
 def write_model_cards(folders: Sequence[str | Path]) -> list[Path]:
     """Write :func:`folder_model_card` to ``<folder>/README.md`` for each folder."""
-    from guardian_policy.utils.files import atomic_write_text
-
     return [atomic_write_text(Path(f) / MODEL_CARD_NAME, folder_model_card(f)) for f in folders]
 
 

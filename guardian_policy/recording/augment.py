@@ -33,6 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from guardian_policy.pilots import NetworkPilot
+from guardian_policy.policies import GuardianPolicy
+
 AUGMENT_MODES = ("action", "policy", "state")
 
 
@@ -141,9 +144,6 @@ class Perturber:
         self._held: np.ndarray | None = None
         self._learner = None
         if config.enabled and config.mode == "policy":
-            from guardian_policy.pilots import NetworkPilot
-            from guardian_policy.policies import GuardianPolicy
-
             net = GuardianPolicy.from_pretrained(config.policy, write_saliency=False).eval()
             self._learner = NetworkPilot(net, observation_key=image_key,
                                          dt=float(getattr(getattr(env, "unwrapped", env), "dt", 0.05)))

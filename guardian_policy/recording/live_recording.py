@@ -29,6 +29,7 @@ import numpy as np
 
 from guardian_policy.data import features as F
 from guardian_policy.data.durable import commit_episode, one_file_per_episode, repair_recording
+from guardian_policy.data.loading import open_dataset
 from guardian_policy.data.metadata import append_episode_meta, write_recording_meta
 from guardian_policy.envs.spec import find_env_spec
 
@@ -65,8 +66,6 @@ class FlightRecorder:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         import datasets
-        from guardian_policy.data.loading import open_dataset
-
         if int(fps) != fps or fps < 1:
             raise ValueError(f"fps must be a positive integer. Got {fps}.")
         datasets.disable_progress_bars()

@@ -46,9 +46,11 @@ from guardian_policy.recording.recorder import (
     check_recordable,
     config_dict,
     config_differences,
+    record_to,
     remove_for_overwrite,
     resume_plan,
 )
+from guardian_policy.utils.files import read_json
 from guardian_policy.utils.processes import die_with_parent
 
 PLAN = "plan.json"
@@ -126,8 +128,6 @@ def _worker(
     die_with_parent(parent_pid)
     # with the parent gone nobody reads the queue; exiting must not wait on it
     events.cancel_join_thread()
-    from guardian_policy.recording.recorder import record_to
-
     def progress(ev: dict) -> None:
         events.put(ev)
 
@@ -153,8 +153,6 @@ def parts_folder(root: str | Path) -> Path:
 def _plan(cfg: RecordConfig, root: Path, parts_dir: Path, seeds: list[int]) -> list[list[int]]:
     """The workers' seed blocks: the stored plan of an interrupted recording of the same
     config and seeds (resumed), else a new plan written to ``parts_dir``."""
-    from guardian_policy.utils.files import read_json
-
     path = parts_dir / PLAN
     if parts_dir.exists() and not path.is_file():
         # the plan is written before any worker starts: no plan, no recorded episode

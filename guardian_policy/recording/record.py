@@ -25,12 +25,14 @@ import os
 import sys
 from pathlib import Path
 
+from guardian_policy.data.card import write_dataset_card
 from guardian_policy.recording.config import (  # noqa: F401  (re-exported: the config lives here)
     DatasetConfig,
     EnvConfig,
     PilotConfig,
     RecordConfig,
 )
+from guardian_policy.recording.parallel import record_parallel
 from guardian_policy.recording.recorder import RecordSummary, record_to
 from guardian_policy.utils.recipes import parse_recipe, run_recipe_command
 
@@ -63,8 +65,6 @@ def run(cfg: RecordConfig, command: str | None = None) -> RecordSummary:
     )
     try:
         if cfg.workers > 1:
-            from guardian_policy.recording.parallel import record_parallel
-
             summary = record_parallel(cfg, root, seeds, bar, overwrite=cfg.dataset.overwrite)
         else:
             state = {"frames": 0, "crashes": 0}
@@ -79,8 +79,6 @@ def run(cfg: RecordConfig, command: str | None = None) -> RecordSummary:
     finally:
         bar.close()
     if (root / "meta" / "info.json").is_file():
-        from guardian_policy.data.card import write_dataset_card
-
         write_dataset_card(root, command)
     how = "interrupted; kept" if summary.interrupted else "recorded"
     before = f" (after the {summary.resumed_from} already there)" if summary.resumed_from else ""

@@ -24,6 +24,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from guardian_policy import __version__
 from guardian_policy.data import features as F
 from guardian_policy.data.durable import (
     COMMIT_META,
@@ -32,7 +33,14 @@ from guardian_policy.data.durable import (
     read_commit,
     repair_recording,
 )
-from guardian_policy.data.metadata import append_episode_meta, to_jsonable, write_recording_meta
+from guardian_policy.data.loading import open_dataset
+from guardian_policy.data.metadata import (
+    EPISODES_META,
+    append_episode_meta,
+    read_recording_meta,
+    to_jsonable,
+    write_recording_meta,
+)
 from guardian_policy.data.video import VIDEO_BACKEND, quiet_encoder
 from guardian_policy.pilots.registry import make_pilot, reset_pilot
 from guardian_policy.recording.augment import Perturber
@@ -369,8 +377,6 @@ def record_to(
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     import datasets
-    from guardian_policy.data.loading import open_dataset
-
     datasets.disable_progress_bars()
     root = Path(root)
     seeds = [int(s) for s in seeds]
@@ -475,8 +481,6 @@ def resume_plan(cfg: RecordConfig, root: str | Path, seeds: Sequence[int]) -> tu
         FileExistsError: ``root`` holds no recording of ``guardian-policy record``, one of
             another config (naming the fields that differ), or seeds outside ``seeds``.
     """
-    from guardian_policy.data.metadata import EPISODES_META, read_recording_meta
-
     root = Path(root)
     rec = read_recording_meta(root)
     choices = "Choose another root or pass --dataset.overwrite=true to replace it."
@@ -519,6 +523,4 @@ def config_dict(cfg: RecordConfig) -> dict[str, Any]:
 
 
 def _version() -> str:
-    from guardian_policy import __version__
-
     return __version__

@@ -26,7 +26,10 @@ from typing import Any
 import numpy as np
 
 from guardian_policy.data import features as F
+from guardian_policy.data.loading import open_dataset, read_columns, read_image_column
 from guardian_policy.data.metadata import read_episode_meta
+from guardian_policy.recording.config import EnvConfig
+from guardian_policy.recording.recorder import make_env
 
 
 def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bool]:
@@ -37,10 +40,6 @@ def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bo
         there is none: up to 0.5/255, or the codec's error for video);
         ``max_state_error``; ``same_end`` (the regenerated flight ends at the same frame).
     """
-    from guardian_policy.data.loading import open_dataset, read_columns, read_image_column
-    from guardian_policy.recording.config import EnvConfig
-    from guardian_policy.recording.recorder import make_env
-
     meta = {m["episode_index"]: m for m in read_episode_meta(root)}
     if episode not in meta:
         raise ValueError(
@@ -116,8 +115,6 @@ class ReplayPilot:
 
     def __init__(self, env: Any = None, *, root: str | Path, state_key: str | None = "state",
                  state_tol: float = 1e-4) -> None:
-        from guardian_policy.data.loading import open_dataset, read_columns
-
         del env
         self.root = str(root)
         meta = read_episode_meta(root)

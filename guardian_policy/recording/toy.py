@@ -38,6 +38,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from guardian_policy.recording.config import DatasetConfig, EnvConfig, PilotConfig, RecordConfig
+
 _ID = "guardian_policy/ToyImage-v0"
 TOY_ID = f"guardian_policy.recording.toy:{_ID}"
 """Id for ``gymnasium.make`` that imports this module first (so it registers)."""
@@ -148,8 +150,6 @@ def toy_record_config(
 ):
     """A :class:`~guardian_policy.recording.config.RecordConfig` that records the toy env with
     the toy pilot into ``root`` (tests, benchmark)."""
-    from guardian_policy.recording.config import DatasetConfig, EnvConfig, PilotConfig, RecordConfig
-
     return RecordConfig(
         env=EnvConfig(
             id=TOY_ID,

@@ -25,6 +25,7 @@ import torch
 
 from guardian_policy.coop.linear_models import MODELS_DIR, LinearModel, fit_linear_model
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
+from guardian_policy.pilots import make_expert
 from guardian_policy.sysid import identification
 
 MODEL_PATH = MODELS_DIR / "fixed_wing_f16.json"
@@ -45,8 +46,6 @@ def log_transitions(seeds: list[int], excitation: float = 0.25, env_kwargs: dict
     import gymnasium as gym
 
     import guardian_policy.envs  # noqa: F401
-    from guardian_policy.pilots import make_expert
-
     env = gym.make(CANYON_RUN_ID, **{"obstacles": False, **(env_kwargs or {})})
     expert = make_expert(env)
     xs, us, xn, episodes = [], [], [], []
