@@ -20,6 +20,8 @@ import json
 import os
 import sys
 
+from guardian_policy import __version__
+
 # torch's and proxsuite's OpenMP pools spin while idle and steal each other's cores unless
 # told to wait passively; it must be set before either library loads.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -63,6 +65,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
+    # the command line starts without loading another command's modules
     from guardian_policy.apps.demo import run_demo
 
     run_demo(out=args.out, episodes=args.episodes, seed=args.seed, workers=args.workers, env=args.env)
@@ -70,6 +73,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _play(args: argparse.Namespace) -> int:
+    # the command line starts without loading another command's modules
     from guardian_policy.apps.play import run
 
     print(json.dumps(run(args), indent=2))
@@ -80,8 +84,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="guardian-policy", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    from guardian_policy import __version__
-
     parser.add_argument("--version", action="version", version=f"guardian-policy {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -96,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (_, text) in PASSTHROUGH.items():
         sub.add_parser(name, help=text)  # listed in --help; main() hands them their arguments
 
+    # the command line starts without loading another command's modules
     from guardian_policy.apps.demo import ENVS as DEMO_ENVS
 
     demo = sub.add_parser("demo", help="the simulated pilots and the expert flying alone")
@@ -108,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     demo.set_defaults(func=_demo)
 
+    # the command line starts without loading another command's modules
     from guardian_policy.apps.play import add_arguments as play_arguments
 
     play = sub.add_parser("play", help="fly yourself with the guardian in the loop")

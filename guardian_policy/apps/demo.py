@@ -100,9 +100,11 @@ def markdown_table(table: dict[str, dict]) -> str:
 
 def _plots(out: Path, table: dict[str, dict], trace: dict, trace_pilot: str, title: str,
            action_names: tuple[str, ...]) -> list[str]:
+    # plotting loads only when a figure is drawn
     import matplotlib
 
     matplotlib.use("Agg")
+    # plotting loads only when a figure is drawn
     import matplotlib.pyplot as plt
 
     names = list(table)

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import gymnasium as gym
+from tqdm import tqdm
 
 from guardian_policy.pilots import make_pilot
 from guardian_policy.pilots.flight import fly
@@ -57,8 +58,6 @@ def _job(args: tuple) -> dict:
 def fly_many(env_id: str, pilots: Sequence[str], seeds: Sequence[int], *, workers: int = 1,
              env_kwargs: dict | None = None, progress: bool = True) -> list[EpisodeResult]:
     """Every pilot on every seed; ``workers`` processes; a tqdm bar with crashes so far."""
-    from tqdm import tqdm
-
     jobs = [(env_id, p, int(s), env_kwargs) for p in pilots for s in seeds]
     results: list[EpisodeResult] = []
     bar = tqdm(total=len(jobs), desc="flights", unit="ep", disable=not progress)

@@ -26,6 +26,7 @@ class HUD:
 
     def __init__(self, obs_shape: tuple[int, int], scale: int = 16,
                  chase_size: tuple[int, int] | None = None) -> None:
+        # a window and input devices load only when someone flies by hand
         import pygame
 
         self.pg = pygame

@@ -47,6 +47,7 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
         record: write the flight as a LeRobot dataset under this folder.
         script: for headless tests: ``step -> pressed keys``; replaces the keyboard.
     """
+    # a window and input devices load only when someone flies by hand
     import pygame
 
     import guardian_policy.envs  # noqa: F401 (registers the envs)

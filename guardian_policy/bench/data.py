@@ -34,6 +34,11 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.modules import set_recurrent_mode
+
 from guardian_policy.bench.timing import format_table, time_calls
 from guardian_policy.data import SequenceDataset, make_dataloader
 from guardian_policy.data.loading import load_frames, open_dataset
@@ -87,8 +92,6 @@ def _record_config(root: str, episodes: int, max_steps: int, canyon: bool):
 
 def _env_pilot_rate(cfg, steps: int) -> float:
     """Frames/s of env.step + pilot.act alone (no dataset)."""
-    import numpy as np
-
     env = make_env(cfg.env)
     pilot = make_pilot(cfg.pilot.name, env, profile=cfg.pilot.profile, **cfg.pilot.kwargs)
     n, seed, start = 0, cfg.seed, time.perf_counter()
@@ -136,10 +139,6 @@ def _loader_rate(loader, batches: int) -> float:
 
 
 def _train_step_fn(batch: int, seq_len: int, device: str = "cpu"):
-    import torch
-    from tensordict import TensorDict
-    from torchrl.modules import set_recurrent_mode
-
     config = GuardianConfig()
     policy = GuardianPolicy(config, write_saliency=False).to(device)
     opt = torch.optim.Adam(policy.parameters(), lr=1e-3)
@@ -192,8 +191,6 @@ def main(argv: list[str] | None = None) -> dict:
     )
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    import torch
-
     canyon = _canyon_available() and not args.toy
     env_name = "CanyonRun + expert" if canyon else "toy env + toy pilot"
     rows, figures = [], {"env": env_name, "threads": torch.get_num_threads()}

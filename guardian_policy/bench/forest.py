@@ -32,6 +32,8 @@ import json  # noqa: E402
 import time  # noqa: E402
 from typing import Any  # noqa: E402
 
+import torch  # noqa: E402
+
 from guardian_policy.bench.timing import format_table, time_calls, time_expert_steps  # noqa: E402
 from guardian_policy.coop.qp_layer import CooperativeQP  # noqa: E402
 from guardian_policy.envs.forest.expert import ForestExpert  # noqa: E402
@@ -134,8 +136,6 @@ def bench_control_step(repeats: int) -> dict[str, dict[str, float]]:
     """The guardian's control step with the drone preset at both resolutions, side by side:
     conv forward alone, forward + VisualBackProp, and forward + VBP + the cooperative QP
     (model-free, 4 commands), one flight (batch 1), one thread."""
-    import torch
-
     torch.set_num_threads(1)
     qp = CooperativeQP(10, Q_h=torch.ones(4), Q_G=50 * torch.ones(4), u_min=-torch.ones(4), u_max=torch.ones(4))
     fns, keys = {}, []

@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from guardian_policy.bench.timing import format_table, time_calls
 from guardian_policy.data.loading import SequenceDataset, load_frames
 from guardian_policy.policies import GuardianConfig, GuardianPolicy
@@ -32,8 +34,6 @@ from guardian_policy.training.sampling import StepBatchSampler
 
 
 def _step_fn(head: str, batch: dict[str, Any]):
-    import torch
-
     torch.manual_seed(0)
     policy = GuardianPolicy(GuardianConfig(head=head), write_saliency=False)
     model = BehaviourCloning(policy)
@@ -74,8 +74,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "datasets/canyon_expert_small: run from the repository root, or pass --data DIR)."
         )
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    import torch
-
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     t0 = time.perf_counter()
     frames = load_frames(args.data)

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import torch
 
 from guardian_policy.coop.decision import (
@@ -424,8 +425,6 @@ def obstacle_time_to_collision(position: Any, velocity: Any, obstacles: Any,
     Returns:
         Seconds, ``inf`` when nothing is on the path.
     """
-    import numpy as np
-
     p = np.asarray(position, dtype=np.float64).reshape(-1)
     v = np.asarray(velocity, dtype=np.float64).reshape(-1)
     obs = np.asarray(obstacles, dtype=np.float64)
@@ -522,8 +521,6 @@ class ObstacleTimeToCollisionGate(TimeToCollisionGate):
         self._ttc = torch.tensor(ttc, dtype=torch.float64)
 
     def _rows(self, obstacles: Any, n: int) -> Any:
-        import numpy as np
-
         o = np.asarray(obstacles, dtype=np.float64)[:n]
         if o.ndim != 2 or o.shape[1] <= self.extent_column:
             raise ValueError(f"obstacles must have more than {self.extent_column} columns. Got shape {o.shape}.")

@@ -29,6 +29,9 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Unbounded
+from torchrl.envs.transforms import TensorDictPrimer
+from torchrl.modules import set_recurrent_mode
 
 from guardian_policy.coop.attention_sources import restart_lost_state
 from guardian_policy.coop.decision import Decider, DecisionInputs, restart_carry
@@ -76,9 +79,6 @@ class DecisionState(torch.nn.Module):
 
     def make_tensordict_primer(self):
         """A ``TensorDictPrimer`` of a ``(1,)`` zero for each key of :attr:`specs`."""
-        from torchrl.data import Unbounded
-        from torchrl.envs.transforms import TensorDictPrimer
-
         return TensorDictPrimer({k: Unbounded(shape=(1,), dtype=d) for k, d in self.specs.items()},
                                 expand_specs=True)
 
@@ -283,8 +283,6 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
 
     def _forward_sequence(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Recurrent mode: step through time (the last batch dimension), carrying the states."""
-        from torchrl.modules import set_recurrent_mode
-
         shape = tensordict.batch_size
         if len(shape) == 0:
             raise ValueError("In recurrent mode the tensordict must have a time dimension: batch_size "

@@ -61,6 +61,7 @@ def dataset_card(root: str | Path, command: str | None = None, title: str | None
     Raises:
         FileNotFoundError: ``root`` has no ``meta/info.json``.
     """
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
     root = Path(root)

@@ -47,6 +47,7 @@ ONE_FILE_PER_EPISODE_MB = 1e-9
 def one_file_per_episode(dataset: Any) -> None:
     """Set a new ``LeRobotDataset``'s data and video file size limits so that LeRobot
     writes each episode into files of its own (``meta/info.json`` rewritten)."""
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.utils import write_info
 
     info = dataset.meta.info
@@ -79,6 +80,7 @@ def commit_episode(dataset: Any) -> None:
     The dataset keeps recording afterwards: with :func:`one_file_per_episode` LeRobot
     opens new files for the next episode.
     """
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.utils import DEFAULT_EPISODES_PATH, STATS_PATH
 
     dataset.finalize()
@@ -101,6 +103,7 @@ def commit_episode(dataset: Any) -> None:
 def write_commit(root: str | Path) -> None:
     """Commit a whole dataset that was written at once (a merge): its ``info.json`` and
     ``stats.json`` as they are on disk."""
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.utils import INFO_PATH, STATS_PATH
 
     root = Path(root)
@@ -169,7 +172,10 @@ def repair_recording(root: str | Path) -> Repair:
         ValueError: a committed file is damaged (naming it): that is not the trace of a
             kill, and nothing is removed.
     """
+    # parquet is read only here
     import pyarrow.parquet as pq
+
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.utils import EPISODES_DIR, INFO_PATH, STATS_PATH
 
     root = Path(root)

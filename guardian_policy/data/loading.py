@@ -67,6 +67,7 @@ class DatasetFileError(ValueError):
 
 
 def _read_parquet_meta(path: Path, what: str) -> Any:
+    # parquet is read only here
     import pyarrow.parquet as pq
 
     if not path.is_file():
@@ -92,6 +93,7 @@ def verify_files(root: str | Path) -> dict:
     Raises:
         DatasetFileError: naming the first missing, truncated or inconsistent file.
     """
+    # parquet is read only here
     import pyarrow.parquet as pq
 
     root = Path(root)
@@ -149,8 +151,10 @@ def open_dataset(root: str | Path, *, repo_id: str | None = None, **kwargs: Any)
 
     ``kwargs`` go to ``LeRobotDataset`` (``episodes``, ``delta_timestamps``, ...).
     """
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    # Hugging Face datasets loads only with a dataset
     import datasets
 
     verify_files(root)
@@ -470,6 +474,7 @@ def batch_to_tensordict(batch: dict[str, torch.Tensor], observation_key: str = O
 
     ``observation`` is renamed to ``observation_key`` (the policy config's key).
     """
+    # tensordict loads only when a batch is converted
     from tensordict import TensorDict
 
     obs = check_tensor("batch['observation']", batch.get(OBSERVATION), ndim=5, finite=False)

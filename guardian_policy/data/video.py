@@ -49,6 +49,7 @@ def decode_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         ``(times, frames)``: ``times`` (N,) float64 seconds, ``frames`` (N, H, W, 3) uint8 RGB.
     """
+    # PyAV loads only for video datasets
     import av
 
     path = Path(path)

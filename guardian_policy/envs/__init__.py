@@ -53,7 +53,8 @@ register_envs()
 
 
 def __getattr__(name: str):
-    # torchrl is heavy: import it only when its adapter is asked for
+    # importing the package registers the envs and loads nothing heavy: torchrl and the
+    # canyon's simulator load when their functions are asked for
     if name == "torchrl_env":
         from guardian_policy.envs.torchrl_adapter import torchrl_env
 

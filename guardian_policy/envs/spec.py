@@ -33,6 +33,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 from guardian_policy.utils.env_ids import check_env_id
@@ -197,8 +198,6 @@ def register_env(spec: EnvSpec, *, replace: bool = False) -> EnvSpec:
 
 def registered_envs() -> Mapping[str, EnvSpec]:
     """Every registered record, by gymnasium id (a read-only view)."""
-    from types import MappingProxyType
-
     return MappingProxyType(_SPECS)
 
 

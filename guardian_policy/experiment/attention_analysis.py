@@ -111,6 +111,7 @@ def compare_saliency(cfg: ExperimentConfig, out: Path) -> dict[str, Any]:
     Raises:
         FileNotFoundError: one of the policies is neither shipped nor a folder.
     """
+    # scipy.stats takes a second to import; only the statistics need it
     from scipy.stats import wilcoxon
 
     a = cfg.analysis

@@ -8,8 +8,10 @@ seed gives exactly the ``results.json`` of one run over all seeds.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -151,9 +153,6 @@ def env_summary_kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """``guardian-policy experiment-merge DIR [DIR ...] --out DIR``: join runs split by seeds."""
-    import argparse
-    import sys
-
     ap = argparse.ArgumentParser(prog="guardian-policy experiment-merge",
                                  description="Merge experiment runs flown on disjoint seed ranges into "
                                              "what one run over all their seeds would have written.")

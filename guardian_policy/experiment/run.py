@@ -38,6 +38,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
 from guardian_policy.experiment import plots
 from guardian_policy.experiment.attention_analysis import compare_saliency
@@ -117,8 +119,6 @@ def _cell_id(cell: Cell, cfg: ExperimentConfig) -> str:
 
 def _job(args: tuple) -> tuple[str, list[dict], dict | None]:
     cfg, cell, cid, video = args
-    import torch
-
     torch.set_num_threads(1)
     on_step, writer = None, None
     if video:
@@ -222,8 +222,6 @@ def worker_pool(processes: int) -> Any:
 def run_cells(cfg: ExperimentConfig, cells: list[Cell], out: Path, desc: str,
               video: dict[Cell, str] | None = None) -> dict[Cell, tuple[list[dict], dict | None]]:
     """Fly ``cells`` (reusing those already in ``out/cells``) over ``cfg.workers`` processes."""
-    from tqdm import tqdm
-
     video = video or {}
     done: dict[Cell, tuple[list[dict], dict | None]] = {}
     todo = []

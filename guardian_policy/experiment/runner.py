@@ -39,6 +39,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDict
@@ -126,8 +127,6 @@ def load_models(guardian: str, pilot_model: str | None) -> Models:
 def make_env(cfg: ExperimentConfig, render: bool = False):
     """The experiment's env (no gymnasium checker: the runner feeds checked actions); its id
     must be registered (:func:`~guardian_policy.utils.env_ids.check_env_id`)."""
-    import gymnasium as gym
-
     import guardian_policy.envs  # noqa: F401  (registers the envs)
     check_env_id(cfg.env_id)
 

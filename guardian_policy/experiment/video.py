@@ -68,6 +68,7 @@ class _Text:
     """Draws one line of text with FreeType (matplotlib's ``ft2font``), white, antialiased."""
 
     def __init__(self, size_pt: float = 14.0) -> None:
+        # plotting loads only when a figure is drawn
         from matplotlib import font_manager, ft2font
 
         path = font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans Mono"))
@@ -332,9 +333,11 @@ class FlightVideoWriter:
         self._closed = False
 
     def _open(self) -> None:
+        # imageio loads only when a video is written
         import imageio
 
         if self.gif:
+            # imageio loads only when a video is written
             import imageio.v3 as iio
 
             self._writer = iio.imopen(self.path, "w", plugin="pillow")

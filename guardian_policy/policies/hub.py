@@ -9,11 +9,14 @@ tag through ``refs/`` and a 40-hex commit directly, and never opens a connection
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import yaml
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.utils.files import atomic_write_text, read_json
@@ -55,6 +58,7 @@ def check_revision(revision: object) -> str | None:
 def hub_offline() -> bool:
     """Whether ``HF_HUB_OFFLINE`` is set, read now as well as when huggingface_hub was imported
     (it reads the variable once, at import)."""
+    # huggingface_hub loads only for Hub ids
     from huggingface_hub import constants
 
     return bool(constants.HF_HUB_OFFLINE) or os.environ.get("HF_HUB_OFFLINE", "").upper() in _TRUE
@@ -63,6 +67,7 @@ def hub_offline() -> bool:
 def hub_cache_dir(cache_dir: str | Path | None = None) -> Path:
     """The Hub cache read: ``cache_dir``, else huggingface_hub's (``HF_HUB_CACHE``, or
     ``HF_HOME/hub``, as of its import)."""
+    # huggingface_hub loads only for Hub ids
     from huggingface_hub import constants
 
     return Path(cache_dir) if cache_dir is not None else Path(constants.HF_HUB_CACHE)
@@ -86,7 +91,10 @@ def hub_snapshot(repo_id: str, files: Sequence[str], *, revision: str | None = N
         FileNotFoundError: the id or revision is not in the cache (offline) or not on the
             Hub; the message names the id, the revision and the cache.
     """
+    # huggingface_hub loads only for Hub ids
     from huggingface_hub import snapshot_download
+
+    # huggingface_hub loads only for Hub ids
     from huggingface_hub.errors import (
         GatedRepoError,
         HfHubHTTPError,
@@ -189,8 +197,6 @@ def _seed_span(seeds: list[int]) -> str:
 
 
 def _front_matter(name: str, fields: dict[str, Any], summary: dict[str, Any] | None) -> str:
-    import yaml
-
     env_tag: list[str] = []
     meta: dict[str, Any] = {
         "library_name": "guardian-policy",
@@ -394,6 +400,7 @@ def push_files(folder: Path, repo_id: str, files: Sequence[str], *, revision: st
     Raises:
         RuntimeError: ``HF_HUB_OFFLINE`` is set and no ``api`` was given.
     """
+    # huggingface_hub loads only for Hub ids
     from huggingface_hub import CommitOperationAdd, HfApi
 
     check_hub_id(repo_id)
@@ -418,8 +425,6 @@ def push_files(folder: Path, repo_id: str, files: Sequence[str], *, revision: st
 def main(argv: list[str] | None = None) -> None:
     """``python -m guardian_policy.policies.hub [FOLDER ...]``: write the model cards of
     saved-policy folders (default: every shipped policy)."""
-    import argparse
-
     parser = argparse.ArgumentParser(description=main.__doc__.split("\n")[0])
     parser.add_argument("folders", nargs="*", help="saved-policy folders (default: the shipped ones)")
     args = parser.parse_args(argv)

@@ -27,6 +27,8 @@ from ncps.wirings import AutoNCP
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
+from torchrl.data import Unbounded
+from torchrl.envs.transforms import TensorDictPrimer
 from torchrl.modules import recurrent_mode as _global_recurrent_mode
 
 from guardian_policy.keys import DT_KEY, IS_INIT_KEY, RECURRENT_STATE_KEY
@@ -243,9 +245,6 @@ def write_sequence(tensor: torch.Tensor, batch_shape: torch.Size) -> torch.Tenso
 
 def state_primer(state_size: int, key: NestedKey = RECURRENT_STATE_KEY):
     """A :class:`torchrl.envs.TensorDictPrimer` that adds a zero state of ``state_size`` to the env."""
-    from torchrl.data import Unbounded
-    from torchrl.envs.transforms import TensorDictPrimer
-
     return TensorDictPrimer({key: Unbounded(shape=(state_size,))}, expand_specs=True)
 
 

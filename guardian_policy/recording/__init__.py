@@ -27,6 +27,7 @@ def _toy(env: Any, **kwargs: Any) -> Any:
 
 
 def _replay(env: Any, **kwargs: Any) -> Any:
+    # the replay pilot reads LeRobot datasets: loaded when one is built
     from guardian_policy.recording.replay import ReplayPilot
 
     return ReplayPilot(env, **kwargs)

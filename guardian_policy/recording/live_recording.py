@@ -63,8 +63,10 @@ class FlightRecorder:
         float_copy: bool = True,
         repo_id: str | None = None,
     ) -> None:
+        # LeRobot loads only when a dataset is opened or written
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+        # Hugging Face datasets loads only with a dataset
         import datasets
         if int(fps) != fps or fps < 1:
             raise ValueError(f"fps must be a positive integer. Got {fps}.")

@@ -76,9 +76,13 @@ def merge_datasets(
     Returns:
         ``out_root``.
     """
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.aggregate import aggregate_datasets
+
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.utils import load_info, write_info
 
+    # Hugging Face datasets loads only with a dataset
     import datasets
 
     datasets.disable_progress_bars()

@@ -25,6 +25,8 @@ import os
 import sys
 from pathlib import Path
 
+from tqdm import tqdm
+
 from guardian_policy.data.card import write_dataset_card
 from guardian_policy.recording.config import (  # noqa: F401  (re-exported: the config lives here)
     DatasetConfig,
@@ -49,8 +51,7 @@ def run(cfg: RecordConfig, command: str | None = None) -> RecordSummary:
     then write its dataset card (``README.md``, :mod:`~guardian_policy.data.card`) naming
     ``command`` as what recorded it (None: the stored config)."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    from tqdm import tqdm
-
+    # Hugging Face datasets loads only with a dataset
     import datasets
 
     datasets.disable_progress_bars()

@@ -374,8 +374,10 @@ def record_to(
     A recording that completes no episode leaves no folder (an empty LeRobot dataset
     cannot be loaded).
     """
+    # LeRobot loads only when a dataset is opened or written
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    # Hugging Face datasets loads only with a dataset
     import datasets
     datasets.disable_progress_bars()
     root = Path(root)

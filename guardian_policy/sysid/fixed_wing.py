@@ -20,6 +20,7 @@ stick holds the climb rate and the model needs no constant term.
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -43,8 +44,6 @@ def fixed_wing_state(observation: dict, info: dict) -> np.ndarray:
 def log_transitions(seeds: list[int], excitation: float = 0.25, env_kwargs: dict | None = None
                     ) -> dict[str, np.ndarray]:
     """Fly and log ``x``, ``u``, ``x_next`` (N, .) and whole episodes for horizon checks."""
-    import gymnasium as gym
-
     import guardian_policy.envs  # noqa: F401
     env = gym.make(CANYON_RUN_ID, **{"obstacles": False, **(env_kwargs or {})})
     expert = make_expert(env)

@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -152,8 +153,6 @@ def windows(flights: list[dict], horizon: int = HORIZON, stride: int = HORIZON
 def log_flights(seeds: list[int], max_time: float = 30.0, env_kwargs: dict | None = None
                 ) -> dict:
     """Fly ``seeds`` (one flight each); ``{"flights": [...], "dt": control period}``."""
-    import gymnasium as gym
-
     import guardian_policy.envs  # noqa: F401
 
     # the camera is not needed: the smallest image keeps the flights cheap

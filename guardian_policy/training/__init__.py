@@ -46,10 +46,12 @@ __all__ = [
 
 def __getattr__(name: str):
     if name == "export_pretrained":
+        # the training namespace loads its envs and policies on use
         from guardian_policy.training.export import export_pretrained
 
         return export_pretrained
     if name == "evaluate_policy":
+        # the training namespace loads its envs and policies on use
         from guardian_policy.training.evaluation import evaluate_policy
 
         return evaluate_policy

@@ -25,6 +25,7 @@ and on export; a damaged file or pointer fails with an error naming it.
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import os
@@ -93,8 +94,6 @@ def rng_state() -> dict[str, Any]:
 
 def set_rng_state(state: dict[str, Any]) -> None:
     """Inverse of :func:`rng_state`."""
-    import ast
-
     py = ast.literal_eval(state["python"])
     random.setstate((py[0], tuple(py[1]), py[2]))
     n = state["numpy"]

@@ -297,8 +297,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
     if args.expert_kwargs is not None and args.policy != "expert":
         ap.error(f"--expert-kwargs applies to the policy 'expert' only. Got policy {args.policy!r}.")
-    import torch
-
     torch.set_num_threads(1)
     own = (policy_env(args.policy) if args.policy != "expert" and args.env_id is None
            and args.env_kwargs is None else None)

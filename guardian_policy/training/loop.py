@@ -293,6 +293,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
 
     writer, metrics_path = None, run_dir / "metrics.jsonl"
     if main:
+        # TensorBoard loads only when a run logs to it
         from torch.utils.tensorboard import SummaryWriter
 
         _truncate_metrics(metrics_path, start)

@@ -47,6 +47,7 @@ def check_env_id(env_id: object, *, name: str = "env_id", allow_modules: Iterabl
         TypeError: ``env_id`` is not a string.
         ValueError: an unregistered id, or one that would import an untrusted module.
     """
+    # gymnasium loads only when an id is checked
     import gymnasium as gym
 
     if not isinstance(env_id, str) or not env_id:

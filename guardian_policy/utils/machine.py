@@ -42,8 +42,10 @@ def cpu_model() -> str:
 def kernel_fingerprint() -> dict[str, Any]:
     """``cpu``, ``cpu_capability`` (the kernel set ATen dispatches to), ``torch_threads``,
     ``versions`` of the numerical libraries and the :data:`KERNEL_ENV_VARS` that are set."""
+    # package versions are read only when the fingerprint is asked for
     from importlib.metadata import PackageNotFoundError, version
 
+    # torch loads only when the fingerprint is asked for
     import torch
 
     versions = {}

@@ -30,6 +30,7 @@ def die_with_parent(parent_pid: int, sig: int = signal.SIGTERM) -> bool:
     """
     if not sys.platform.startswith("linux"):
         return False
+    # prctl is reached through ctypes on Linux only
     import ctypes
 
     libc = ctypes.CDLL(None, use_errno=True)

@@ -10,6 +10,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+import draccus
+import yaml
+from draccus.utils import DecodingError, ParsingError
+
 T = TypeVar("T")
 
 
@@ -52,9 +56,6 @@ def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ..
         FileNotFoundError: ``RECIPE`` is not a file.
         RecipeError: naming the unknown or invalid field (and the recipe).
     """
-    import draccus
-    from draccus.utils import DecodingError, ParsingError
-
     recipe = None
     if argv and not argv[0].startswith("-"):
         recipe, argv = argv[0], argv[1:]
@@ -65,8 +66,6 @@ def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ..
     trimmed = _without_overridden_mappings(recipe, argv) if recipe else None
     path = recipe
     if trimmed is not None:
-        import yaml
-
         fd, path = tempfile.mkstemp(suffix=".yaml", prefix="recipe-")
         with os.fdopen(fd, "w") as f:
             yaml.safe_dump(trimmed, f, sort_keys=False)
@@ -91,8 +90,6 @@ def parse_recipe(config_class: type[T], argv: list[str], *, flags: tuple[str, ..
 
 def _without_overridden_mappings(recipe: str, argv: list[str]) -> dict[str, Any] | None:
     """The recipe's YAML less each mapping an override gives whole; None when there is none."""
-    import yaml
-
     data = yaml.safe_load(Path(recipe).read_text())
     if not isinstance(data, dict):
         return None

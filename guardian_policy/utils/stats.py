@@ -47,6 +47,7 @@ def agreement_with_stored(stored: Sequence[Mapping[str, Any]], flown: Sequence[M
         ``{key: p}`` for each key compared; a small p (say below 0.001) says the new flights
         do not fly as the stored ones did.
     """
+    # scipy.stats takes a second to import; only the statistics need it
     from scipy import stats
 
     if not stored or not flown:

@@ -539,6 +539,7 @@ class CanyonRunEnv(gym.Env):
         if self.world is None:
             raise RuntimeError("CanyonRunEnv.reset must be called before render().")
         if self._renderer is None:
+            # the chase-view renderer loads only with a render_mode
             from guardian_policy.envs.canyon.render import Renderer
 
             self._renderer = Renderer()

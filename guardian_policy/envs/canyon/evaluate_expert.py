@@ -17,6 +17,11 @@ import time
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
+
+from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
+from guardian_policy.envs.canyon.expert import CanyonExpert
+from guardian_policy.pilots.flight import fly
 
 
 def evaluate(episodes: int = 100, mode: str = "regular", first_seed: int = 0,
@@ -28,12 +33,6 @@ def evaluate(episodes: int = 100, mode: str = "regular", first_seed: int = 0,
         ``mean_steps``, ``crash_causes`` (cause -> count), ``episodes`` and per-episode
         ``per_episode`` records (:func:`guardian_policy.pilots.flight.fly`'s).
     """
-    from tqdm import tqdm
-
-    from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
-    from guardian_policy.envs.canyon.expert import CanyonExpert
-    from guardian_policy.pilots.flight import fly
-
     if episodes < 1:
         raise ValueError(f"episodes must be a positive integer. Got {episodes}.")
     env = CanyonRunEnv(mode=mode, aircraft=aircraft, **env_kwargs)

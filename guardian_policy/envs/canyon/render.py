@@ -14,8 +14,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from guardian_policy.envs.canyon.aircraft import Aircraft
+from guardian_policy.envs.canyon.mesh import obstacle_mesh, terrain_mesh
 from guardian_policy.envs.canyon.raycast import (
     GEOM_OBSTACLE,
+    EmbreeScene,
     body_ray_directions,
     body_to_world,
     ray_spheres,
@@ -47,9 +49,6 @@ class Renderer:
 
     def set_world(self, world: CanyonWorld) -> None:
         """Rasterise the map of ``world`` (once per episode)."""
-        from guardian_policy.envs.canyon.mesh import obstacle_mesh, terrain_mesh
-        from guardian_policy.envs.canyon.raycast import EmbreeScene
-
         self.world = world
         self.scene = EmbreeScene(terrain_mesh(world), obstacle_mesh(world))
         n = self.h

@@ -88,8 +88,10 @@ class Drone:
                  k_i: float = 1.0, max_tilt_deg: float = 30.0) -> None:
         if vehicle not in VEHICLES:
             raise ValueError(f"vehicle must be one of {tuple(VEHICLES)}. Got {vehicle!r}.")
+        # RotorPy's parameter modules are found by name on use
         import importlib
 
+        # RotorPy loads only when a drone is built
         from rotorpy.vehicles.multirotor import Multirotor
 
         module, self.radius, self.half_height, overrides = VEHICLES[vehicle]

@@ -19,6 +19,10 @@ import time
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
+
+from guardian_policy.envs.forest.expert import ForestExpert
+from guardian_policy.envs.forest.forest_target import ForestTargetEnv
 
 
 def fly_expert(env: Any, expert: Any, seed: int, start: int,
@@ -61,11 +65,6 @@ def evaluate(seeds: int = 20, first_seed: int = 0, starts: tuple[int, ...] = (0,
         (cause -> count), ``mean_time_success`` (s), ``mean_path_ratio`` (path length /
         straight distance over successes), ``flights`` and ``per_flight`` records.
     """
-    from tqdm import tqdm
-
-    from guardian_policy.envs.forest.expert import ForestExpert
-    from guardian_policy.envs.forest.forest_target import ForestTargetEnv
-
     if seeds < 1:
         raise ValueError(f"seeds must be a positive integer. Got {seeds}.")
     env = ForestTargetEnv(resolution=resolution, season=season)

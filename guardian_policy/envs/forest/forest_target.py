@@ -504,6 +504,7 @@ class ForestTargetEnv(gym.Env):
         if self.world is None:
             raise RuntimeError("ForestTargetEnv.reset must be called before render().")
         if self._renderer is None:
+            # the chase-view renderer loads only with a render_mode
             from guardian_policy.envs.forest.render import Renderer
 
             self._renderer = Renderer(2 * self.camera.rows, 2 * self.camera.cols,
