@@ -197,7 +197,8 @@ def test_a_users_env_records_with_its_records_action_names_and_task(monkeypatch,
     from guardian_policy.recording.recorder import record_to
 
     monkeypatch.setenv("GUARDIAN_POLICY_ENV_MODULES", USER_MODULE)
-    cfg = RecordConfig(env=EnvConfig(id=user_module, image_key="camera"), pilot=PilotConfig(name="expert"),
+    # no image key, action names or task given: the record supplies them
+    cfg = RecordConfig(env=EnvConfig(id=user_module), pilot=PilotConfig(name="expert"),
                        dataset=DatasetConfig(root=str(tmp_path / "ds"), repo_id="local/corridor"),
                        episodes=2, seed=100, progress=False)
     summary = record_to(cfg, tmp_path / "ds", [100, 101])
@@ -207,6 +208,26 @@ def test_a_users_env_records_with_its_records_action_names_and_task(monkeypatch,
     assert info["features"]["observation.images.camera"]["shape"][-2:] in ([12, 16], [16, 3])
     tasks = (tmp_path / "ds" / "meta" / "tasks.parquet")
     assert tasks.is_file() and b"Keep the point inside the corridor." in tasks.read_bytes()
+
+
+def test_the_gym_wrapper_finds_a_users_image_through_its_record(monkeypatch, user_module):
+    from guardian_policy.coop import SharedAutonomyWrapper
+    from guardian_policy.pilots import make_pilot
+    from guardian_policy.policies import GuardianConfig, GuardianPolicy
+
+    monkeypatch.setenv("GUARDIAN_POLICY_ENV_MODULES", USER_MODULE)
+    env_spec(user_module)
+    env = gym.make(USER_ID, disable_env_checker=True)
+    torch.manual_seed(0)
+    guardian = GuardianPolicy(GuardianConfig(image_shape=(3, 12, 16), action_dim=1, action_low=[-1.0],
+                                             action_high=[1.0], hidden_size=8)).eval()
+    flight = SharedAutonomyWrapper(env, guardian, make_pilot("expert", env))
+    assert flight.observation_key == "camera"
+    flight.reset(seed=0)
+    *_, info = flight.step()
+    assert 0.0 <= info["shared_autonomy"]["intervention"] <= 1.0
+    with pytest.raises(ValueError, match="image_key must be an entry"):
+        SharedAutonomyWrapper(env, guardian, observation_key="pixels")
 
 
 def test_a_users_env_flies_the_experiment(monkeypatch, tmp_path, capsys, user_module):

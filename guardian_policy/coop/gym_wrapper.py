@@ -56,6 +56,7 @@ from guardian_policy.coop.attention_sources import GazeAttention, SaliencyAttent
 from guardian_policy.coop.qp_layer import CooperativeQP, default_qp
 from guardian_policy.coop.shared_autonomy import SharedAutonomyPolicy
 from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig, SwitchReason
+from guardian_policy.envs.spec import image_entry
 from guardian_policy.keys import (
     CENTER_KEY,
     DISTANCE_KEY,
@@ -87,7 +88,9 @@ class SharedAutonomyWrapper(gym.Wrapper):
             ``step`` passes the pilot's command.
 
     Keyword Args:
-        observation_key: the image entry of the observation (default ``"raycast"``).
+        observation_key: the image entry of the observation (None: the one the env's
+            :class:`~guardian_policy.envs.EnvSpec` names, else the Dict's one ``(C, H, W)``
+            entry; see :func:`guardian_policy.envs.spec.image_entry`).
         f_R: a pilot-imitation network: its saliency replaces the pilot's gaze.
         switch: the switch config (default: ``d_f = 0.1``, ``dt`` of the env).
         qp: the cooperative QP (default :func:`default_qp`).
@@ -95,13 +98,15 @@ class SharedAutonomyWrapper(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, guardian: GuardianPolicy, pilot: Any = None, *,
-                 observation_key: str = "raycast", f_R: GuardianPolicy | None = None,
+                 observation_key: str | None = None, f_R: GuardianPolicy | None = None,
                  switch: SwitchConfig | None = None, qp: CooperativeQP | None = None,
                  qp_state: Any = None) -> None:
         super().__init__(env)
-        if not isinstance(env.observation_space, gym.spaces.Dict) or observation_key not in env.observation_space.spaces:
-            raise ValueError(f"env must have a Dict observation with {observation_key!r}. "
+        if not isinstance(env.observation_space, gym.spaces.Dict):
+            raise ValueError(f"env must have a Dict observation holding the guardian's image. "
                              f"Got {env.observation_space}.")
+        env_id = getattr(getattr(env, "spec", None), "id", None)
+        observation_key = image_entry(env.observation_space, observation_key, env_id)
         dt = float(getattr(env.unwrapped, "dt", 1.0 / env.metadata.get("render_fps", 20)))
         self.dt = dt
         self.pilot = pilot

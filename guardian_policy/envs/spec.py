@@ -233,3 +233,31 @@ def env_spec(env_id: str, *, allow_modules: tuple[str, ...] = ()) -> EnvSpec:
                          f"one with guardian_policy.envs.register_env(EnvSpec(...)) in the module that "
                          f"registers the gymnasium id.")
     return _SPECS[bare]
+
+
+def image_entry(space: Any, image_key: str | None = None, env_id: str | None = None) -> str:
+    """The entry of a Dict observation ``space`` that holds the guardian's image.
+
+    ``image_key`` where given (it must be an entry); else the ``image_key`` of ``env_id``'s
+    registered :class:`EnvSpec`; else the one ``(C, H, W)`` Box of the Dict.
+
+    Raises:
+        ValueError: ``space`` is not a Dict, ``image_key`` is not one of its entries, or no
+            record names the image and the Dict holds no single ``(C, H, W)`` entry.
+    """
+    spaces = getattr(space, "spaces", None)
+    if not isinstance(spaces, Mapping):
+        raise ValueError(f"the observation space must be a Dict holding an image. Got {space}.")
+    if image_key is None:
+        spec = find_env_spec(env_id)
+        if spec is not None and spec.image_key in spaces:
+            return spec.image_key
+        images = [k for k, s in spaces.items() if len(getattr(s, "shape", None) or ()) == 3]
+        if len(images) != 1:
+            raise ValueError(f"image_key must be given: the observation entries "
+                             f"{ {k: getattr(s, 'shape', None) for k, s in spaces.items()} } hold "
+                             f"{len(images)} images (C, H, W) and no EnvSpec names one.")
+        return images[0]
+    if image_key not in spaces:
+        raise ValueError(f"image_key must be an entry of the env's observation {sorted(spaces)}. Got {image_key!r}.")
+    return image_key

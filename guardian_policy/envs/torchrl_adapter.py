@@ -35,6 +35,7 @@ from tensordict.utils import unravel_key
 from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, Transform, TransformedEnv
 from torchrl.envs.libs.gym import GymEnv
 
+from guardian_policy.envs.spec import image_entry
 from guardian_policy.keys import ENV_STATE_KEY, OBSERVATION_KEY
 
 _GYM_STATE = ENV_STATE_KEY  # the Dict entry GymEnv renames
@@ -78,21 +79,6 @@ class CarriedStateCheck(Transform):
 
     def forward(self, tensordict: Any) -> Any:
         return tensordict
-
-
-def _image_entry(space: gym.spaces.Dict, image_key: str | None) -> str:
-    """The Dict entry holding the image: ``image_key``, or the one ``(C, H, W)`` Box."""
-    if image_key is not None:
-        if image_key not in space.spaces:
-            raise ValueError(f"image_key must be an entry of the env's observation {sorted(space.spaces)}. "
-                             f"Got {image_key!r}.")
-        return image_key
-    images = [k for k, s in space.spaces.items() if len(getattr(s, "shape", None) or ()) == 3]
-    if len(images) != 1:
-        raise ValueError(f"image_key must be given: the env's observation entries "
-                         f"{ {k: getattr(s, 'shape', None) for k, s in space.spaces.items()} } hold "
-                         f"{len(images)} images (C, H, W).")
-    return images[0]
 
 
 def _renames(names: Sequence[str], wanted: dict[str, str]) -> list[tuple[str, str]]:
@@ -190,7 +176,7 @@ def torchrl_env(
     if not isinstance(space, gym.spaces.Dict):
         raise ValueError(f"env_id must name an env with a Dict observation (an image and a state vector). "
                          f"{env_id!r} has {space}.")
-    image = _image_entry(space, image_key)
+    image = image_entry(space, image_key, env_id)
     # GymEnv's rename, as it decides it (see torchrl.envs.libs.gym)
     renamed_state = _GYM_STATE in space.spaces and _GYM_RENAMED not in space.spaces
 

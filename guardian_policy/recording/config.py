@@ -20,8 +20,9 @@ class EnvConfig:
     are accepted (:mod:`guardian_policy.utils.env_ids`)."""
     kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of ``gymnasium.make``."""
-    image_key: str = "raycast"
-    """The image entry of the Dict observation."""
+    image_key: str | None = None
+    """The image entry of the Dict observation; null: the one the env's ``EnvSpec`` names,
+    else the Dict's one ``(C, H, W)`` entry."""
     state_key: str | None = "state"
     """The state vector entry, or null for none."""
     state_names: list[str] | None = None
@@ -94,12 +95,14 @@ class RecordConfig:
     """Show a progress bar (episodes, frames, crashes)."""
 
     def fill_from_env_spec(self) -> None:
-        """Fill ``env.action_names`` and ``dataset.task`` left null from the env's registered
+        """Fill ``env.image_key``, ``env.action_names`` and ``dataset.task`` left null from the env's registered
         :class:`~guardian_policy.envs.EnvSpec` (a user's env registers its record when its
         module is imported, so this runs again once the env is made)."""
         spec = find_env_spec(self.env.id)
         if spec is None:
             return
+        if self.env.image_key is None:
+            self.env.image_key = spec.image_key
         if self.env.action_names is None:
             self.env.action_names = list(spec.action_names)
         if self.dataset.task is None and spec.task:

@@ -42,6 +42,7 @@ from guardian_policy.data.metadata import (
     write_recording_meta,
 )
 from guardian_policy.data.video import VIDEO_BACKEND, quiet_encoder
+from guardian_policy.envs.spec import image_entry
 from guardian_policy.pilots.registry import make_pilot, reset_pilot
 from guardian_policy.recording.augment import Perturber
 from guardian_policy.recording.config import EnvConfig, RecordConfig
@@ -320,6 +321,7 @@ def _build(cfg: RecordConfig) -> tuple[gym.Env, Any, dict, int]:
     env = make_env(cfg.env)
     cfg.fill_from_env_spec()  # a user's module registered its record as gym.make imported it
     try:
+        cfg.env.image_key = image_entry(env.observation_space, cfg.env.image_key, cfg.env.id)
         pilot = make_pilot(cfg.pilot.name, env, profile=cfg.pilot.profile, **cfg.pilot.kwargs)
         feats = F.make_features(
             env.observation_space,
