@@ -14,7 +14,7 @@
 #       --gating.d_f=null --gating.d_f_saliency=null --gating.ttc_threshold_s=null \
 #       --gating.blend_alpha=null --gating.random_mean_duration_s=null
 # --out=outputs/tune --workers=2 (about 7 min on 2 cores), which wrote
-# recipes/experiment_canyon_tuning.json (objective: risk + 0.5 x guardian share, see
+# docs/experiment_canyon_tuning.json (objective: risk + 0.5 x guardian share, see
 # ExperimentConfig.tuning); the main run copies that table into results.json / results.md.
 #
 # Two controls split the paper's switch into its triggers (guardian_policy.experiment.runner):
@@ -73,6 +73,6 @@ video:
   seed: null
   path: flight.mp4
   chase_view: true
-tuning_table: recipes/experiment_canyon_tuning.json
+tuning_table: docs/experiment_canyon_tuning.json
 out: outputs/experiment
 workers: 2
