@@ -34,6 +34,7 @@ from guardian_policy.experiment.stats import (
     paired_hodges_lehmann,
 )
 from guardian_policy.pilots import make_expert
+from guardian_policy.pilots.flight import Transition, fly
 from guardian_policy.policies.modeling_guardian import GuardianPolicy
 
 EXAMPLES_FILE = "saliency_cfc_vs_lstm.png"
@@ -47,20 +48,21 @@ def collect_frames(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
     a = cfg.analysis
     env = make_env(cfg)
     images, states = [], []
+    seen = [0]  # frames with a waypoint in view so far in this flight
+
+    def keep(t: Transition) -> None:
+        obs = t.observation
+        if 0 < int((obs[IMAGE_KEY][1] > 0.5).sum()) <= a.max_waypoint_px:
+            if seen[0] % a.every == 0:
+                images.append(obs[IMAGE_KEY].copy())
+                states.append(obs["state"].copy())
+            seen[0] += 1
+
     try:
         expert = make_expert(env)
         for seed in a.seeds:
-            obs, info = env.reset(seed=int(seed))
-            expert.reset(int(seed))
-            k, done = 0, False
-            while not done:
-                if 0 < int((obs[IMAGE_KEY][1] > 0.5).sum()) <= a.max_waypoint_px:
-                    if k % a.every == 0:
-                        images.append(obs[IMAGE_KEY].copy())
-                        states.append(obs["state"].copy())
-                    k += 1
-                obs, _, term, trunc, info = env.step(expert.act(obs, info))
-                done = term or trunc
+            seen[0] = 0
+            fly(expert, env, int(seed), on_step=keep)
     finally:
         env.close()
     if not images:

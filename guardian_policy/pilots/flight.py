@@ -24,8 +24,8 @@ record key              info key                type   reported by
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -53,8 +53,23 @@ def info_figures(info: Mapping[str, Any]) -> dict[str, Any]:
     return {key: kind(info[src]) for key, src, kind in INFO_FIELDS if src in info}
 
 
+class Transition(NamedTuple):
+    """One control step of a flight, as :func:`fly` hands it to ``on_step``."""
+
+    step: int
+    observation: Any
+    info: dict
+    action: np.ndarray
+    reward: float
+    next_observation: Any
+    next_info: dict
+    terminated: bool
+    truncated: bool
+
+
 def fly(pilot: Any, env: Any, seed: int, *, options: Mapping[str, Any] | None = None,
-        trace: bool = False) -> tuple[dict[str, Any], dict | None]:
+        trace: bool = False, on_step: Callable[[Transition], None] | None = None
+        ) -> tuple[dict[str, Any], dict | None]:
     """Fly ``pilot`` (``reset(seed)``, ``act(obs, info)``) in ``env`` from world ``seed``.
 
     Args:
@@ -66,6 +81,8 @@ def fly(pilot: Any, env: Any, seed: int, *, options: Mapping[str, Any] | None = 
         options: ``env.reset`` options (e.g. ForestTarget's ``{"start": 2, "season":
             "winter"}``); None: none passed.
         trace: also return per-step arrays.
+        on_step: called after every step with its :class:`Transition` (what an evaluator or
+            an analysis collects beyond the record).
 
     Returns:
         ``(record, trace)``. ``record``: ``seed``, ``reward``, ``steps``, ``crash``,
@@ -98,7 +115,11 @@ def fly(pilot: Any, env: Any, seed: int, *, options: Mapping[str, Any] | None = 
             log["gaze"].append((g.x, g.y, g.valid))
             log["distracted"].append(is_distracted)
             log["position"].append(np.asarray(info.get("position", np.full(3, np.nan)), dtype=float))
-        obs, reward, terminated, truncated, info = env.step(action)
+        next_obs, reward, terminated, truncated, next_info = env.step(action)
+        if on_step is not None:
+            on_step(Transition(steps, obs, info, action, float(reward), next_obs, next_info,
+                               bool(terminated), bool(truncated)))
+        obs, info = next_obs, next_info
         total += float(reward)
         steps += 1
         done = terminated or truncated

@@ -23,35 +23,33 @@ from tqdm import tqdm
 
 from guardian_policy.envs.forest.expert import ForestExpert
 from guardian_policy.envs.forest.forest_target import ForestTargetEnv
+from guardian_policy.pilots.flight import Transition, fly
 
 
 def fly_expert(env: Any, expert: Any, seed: int, start: int,
                season: str | None = None) -> dict[str, Any]:
-    """One flight of ``expert`` from start ``start`` of forest ``seed``; its record."""
+    """One flight of ``expert`` from start ``start`` of forest ``seed``; its record: the
+    flight loop's (:func:`guardian_policy.pilots.flight.fly`) with the straight distance to
+    the chair, the path length flown and whether the flight timed out."""
     options: dict[str, Any] = {"start": int(start)}
     if season is not None:
         options["season"] = season
-    obs, info = env.reset(seed=int(seed), options=options)
-    expert.reset(int(seed))
-    total, steps = 0.0, 0
-    straight = float(info["distance_to_target"])
-    path, prev = 0.0, np.asarray(info["position"])[:2]
-    while True:
-        obs, reward, term, trunc, info = env.step(expert.act(obs, info))
-        total += float(reward)
-        steps += 1
-        pos = np.asarray(info["position"])[:2]
-        path += float(np.hypot(*(pos - prev)))
-        prev = pos
-        if term or trunc:
-            break
+    path: dict[str, Any] = {"length": 0.0, "straight": None, "truncated": False}
+
+    def measure(t: Transition) -> None:
+        if path["straight"] is None:
+            path["straight"] = float(t.info["distance_to_target"])
+        before, after = np.asarray(t.info["position"])[:2], np.asarray(t.next_info["position"])[:2]
+        path["length"] += float(np.hypot(*(after - before)))
+        path["truncated"] = t.truncated and not t.terminated
+
+    record, _ = fly(expert, env, seed, options=options, on_step=measure)
     return {
-        "seed": int(seed), "start": int(start), "season": info["season"],
-        "success": bool(info["success"]), "crash": bool(info["crash"]),
-        "crash_cause": info["crash_cause"], "truncated": bool(trunc and not term),
-        "time": float(info["time"]), "reward": total, "steps": steps,
-        "straight_distance": straight, "path_length": path,
-        "max_deviation": float(info["max_deviation"]), "max_speed": float(info["max_speed"]),
+        "seed": int(seed), "start": int(start), "season": record["season"],
+        "success": record["success"], "crash": record["crash"], "crash_cause": record["crash_cause"],
+        "truncated": path["truncated"], "time": record["time"], "reward": record["reward"],
+        "steps": record["steps"], "straight_distance": path["straight"], "path_length": path["length"],
+        "max_deviation": record["max_deviation"], "max_speed": record["max_speed"],
     }
 
 
