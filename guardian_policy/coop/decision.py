@@ -26,7 +26,7 @@ field                shape                  meaning
 
 :class:`Decision`: ``intervention`` ``(B,)`` (the observation's float dtype), ``reason``
 ``(B,)`` int64 (:class:`~guardian_policy.coop.switch.SwitchReason` codes; a gate's decisions
-read ``GATE``) and ``carry``.
+read ``GATE``), ``carry``, and the attention distance where the decider computed one.
 
 The carry is a dict of ``(B,)`` tensors named by the decider's ``CARRY_SPEC`` (name ->
 dtype); all zeros, or None, is the start. It is passed in and handed back, so a caller
@@ -53,11 +53,14 @@ class DecisionInputs(NamedTuple):
 
 
 class Decision(NamedTuple):
-    """What a decider decided at one control step (the module's docstring)."""
+    """What a decider decided at one control step (the module's docstring); ``distance``
+    ``(B,)``, ``||d_R - d_G||`` with NaN where the pilot's attention is unknown, where the
+    decider computed it (the switch), else None."""
 
     intervention: torch.Tensor
     reason: torch.Tensor
     carry: dict[str, torch.Tensor]
+    distance: torch.Tensor | None = None
 
 
 @runtime_checkable

@@ -327,7 +327,6 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         age = td.get(PILOT_AGE_KEY, None)
         age = None if age is None else age.reshape(-1)
         pilot_center, pilot_valid = td.get(PILOT_CENTER_KEY).to(c_G.dtype), td.get(PILOT_VALID_KEY).reshape(-1)
-        _, _, distance = pilot_attention(pilot_center, c_G, pilot_valid, age, self.switch.config.max_stale_s)
         carry = self._read_carry(td, self._decider_keys, restart)
         if carry is not None:  # a held soft decision is compared in the centers' dtype
             carry = {k: v.to(c_G.dtype) if v.is_floating_point() else v for k, v in carry.items()}
@@ -336,6 +335,9 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
                                 pilot_center=pilot_center, guardian_center=c_G, pilot_valid=pilot_valid,
                                 pilot_age=age)
         decision = self.decider.decide(inputs, carry)
+        distance = decision.distance
+        if distance is None:  # a gate decided: the switch's rule still says where attention differs
+            _, _, distance = pilot_attention(pilot_center, c_G, pilot_valid, age, self.switch.config.max_stale_s)
         self._write_carry(td, self._decider_keys, decision.carry)
         decided = decision.intervention.to(c_G.dtype).reshape(-1)
         u_G_safe = u_G.detach()

@@ -276,7 +276,7 @@ class InterventionSwitch:
         if inputs.pilot_center is None or inputs.guardian_center is None:
             raise ValueError("inputs must hold pilot_center and guardian_center: the switch decides from them.")
         out = self.step(inputs.pilot_center, inputs.guardian_center, inputs.pilot_valid, inputs.pilot_age, carry)
-        return Decision(out.intervention, out.reason, out.carry)
+        return Decision(out.intervention, out.reason, out.carry, out.distance)
 
 
 def pilot_attention(pilot_center: torch.Tensor, guardian_center: torch.Tensor,
