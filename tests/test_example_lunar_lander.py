@@ -251,3 +251,63 @@ def test_the_example_imports_only_the_public_api():
     assert {f.name for f in files} >= {"lunar_lander_pad.py", "lander_expert.py", "fly_pilots.py"}
     found = {f.name: private_imports(f.read_text()) for f in files}
     assert all(not v for v in found.values()), found
+
+
+# ---------------------------------------------------------------- the guardian
+
+RECIPES = EXAMPLE / "recipes"
+SHIPPED_GUARDIAN = EXAMPLE / "guardian_lander_cfc"
+
+
+def _reserved(use: str) -> range:
+    first, last = next((a, b) for a, b, u in lander.SPEC.reserved_seeds if u == use)
+    return range(first, last + 1)
+
+
+def test_the_guardian_recipes_parse_and_use_the_envspecs_seeds():
+    from guardian_policy.recording.record import parse_config as parse_record
+    from guardian_policy.training.config import parse_config as parse_train
+
+    rec = parse_record([str(RECIPES / "record_lander_expert.yaml")])
+    assert rec.env.id == f"lunar_lander_pad:{lander.ENV_ID}" and rec.pilot.name == "expert"
+    assert rec.env.image_key == lander.SPEC.image_key and rec.env.fps == 50
+    seeds = range(rec.seed, rec.seed + rec.episodes)
+    demo = _reserved("expert demonstration")
+    assert seeds.start in demo and seeds.stop - 1 in demo, seeds
+    assert rec.dataset.root.startswith("data_local/")
+
+    train = parse_train([str(RECIPES / "guardian_lander_cfc.yaml")])
+    assert train.data.root == rec.dataset.root and train.data.image_name == rec.env.image_key
+    assert tuple(train.policy.image_shape) == lander.IMAGE_SHAPE and train.policy.action_dim == 2
+    assert train.output_dir.startswith(("runs/", "outputs/"))
+    # the trainer's eval refuses seeds >= 10000, so closed-loop validation runs in
+    # fly_guardian.py on the EnvSpec's validation seeds; the recipe flies none
+    assert train.eval.episodes == 0
+    validation = _reserved("validation")
+    assert validation == range(21000, 21200)
+
+
+@pytest.mark.skipif(not (SHIPPED_GUARDIAN / "model.safetensors").is_file(), reason="no guardian shipped")
+def test_the_shipped_guardian_loads_and_flies_a_stretch():
+    import torch
+
+    from guardian_policy.pilots import NetworkPilot
+    from guardian_policy.policies import GuardianPolicy
+
+    torch.set_num_threads(1)
+    policy = GuardianPolicy.from_pretrained(str(SHIPPED_GUARDIAN), write_saliency=False).eval()
+    assert tuple(policy.config.image_shape) == lander.IMAGE_SHAPE
+    assert (SHIPPED_GUARDIAN / "model.safetensors").stat().st_size < 2_000_000
+    pilot = NetworkPilot(policy, observation_key=lander.SPEC.image_key, dt=1.0 / policy.config.fps)
+    env = gym.make(lander.ENV_ID)
+    obs, info = env.reset(seed=0)
+    pilot.reset(0)
+    with torch.no_grad():
+        for _ in range(50):
+            action = np.asarray(pilot.act(obs, info))
+            assert action.shape == (2,) and np.all(np.isfinite(action))
+            assert np.all(np.abs(action) <= 1.0)
+            obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
+            if terminated or truncated:
+                break
+    env.close()
