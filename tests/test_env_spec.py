@@ -270,3 +270,23 @@ def test_a_users_env_flies_the_experiment(monkeypatch, tmp_path, capsys, user_mo
     # the record's reserved seeds are refused, the message naming them
     assert experiment_main([str(recipe), "--first_seed=150", f"--out={tmp_path / 'refused'}"]) == 2
     assert "overlap Corridor's expert demonstration seeds 100..199" in capsys.readouterr().err
+
+
+def test_a_users_validation_seeds_are_valid_training_eval_seeds(monkeypatch, user_module):
+    """The trainer's closed-loop validation accepts seeds inside the env's own ``validation``
+    row, and still refuses the held-out seeds."""
+    from guardian_policy.training.config import EvalConfig
+
+    monkeypatch.setenv("GUARDIAN_POLICY_ENV_MODULES", USER_MODULE)
+    original = env_spec(user_module)
+    register_env(EnvSpec(env_id=USER_ID, name="Corridor", image_key="camera", action_names=("steer",),
+                         reserved_seeds=((100, 199, "expert demonstration"), (30_000, 30_049, "validation"))),
+                 replace=True)
+    try:
+        assert EvalConfig(env_id=user_module, first_seed=30_000, episodes=50).first_seed == 30_000
+        with pytest.raises(ValueError, match="inside the env's validation seeds 30000..30049"):
+            EvalConfig(env_id=user_module, first_seed=30_000, episodes=51)
+        with pytest.raises(ValueError, match="test seeds are 0..99"):
+            EvalConfig(env_id=user_module, first_seed=0, episodes=4)
+    finally:
+        register_env(original, replace=True)

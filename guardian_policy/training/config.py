@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
+from guardian_policy.envs.spec import env_spec
 from guardian_policy.policies.configuration_guardian import GuardianConfig
 from guardian_policy.utils.recipes import parse_recipe
 
@@ -172,7 +173,9 @@ class EvalConfig:
     """Validation seeds ``first_seed .. first_seed + episodes - 1``."""
     first_seed: int = 5000
     """CanyonRun 5000..5099, ForestTarget 5100..5199 (the seeds table above): disjoint from the
-    test seeds 0..99, the demonstrations and the experts' tuning."""
+    test seeds 0..99, the demonstrations and the experts' tuning. Seeds must lie in 100..9999
+    or inside a ``validation`` row of the env's ``EnvSpec.reserved_seeds`` (a user's env
+    reserves its own)."""
     env_id: str = CANYON_RUN_ID
     env_kwargs: dict[str, Any] = field(
         default_factory=lambda: {"mode": "regular", "aircraft": "f16", "control_rate": 20.0}
@@ -193,6 +196,15 @@ class EvalConfig:
     val_batches: int = 20
     """Validation-loss batches per evaluation (0: all)."""
 
+    def _validation_rows(self) -> list[tuple[int, int]]:
+        """The ``validation`` rows of the env's registered EnvSpec (a user's env reserves its
+        own); none where the env has no record or its module is not trusted."""
+        try:
+            spec = env_spec(self.env_id)
+        except (ValueError, ImportError):
+            return []
+        return [(lo, hi) for lo, hi, use in spec.reserved_seeds if use == "validation"]
+
     def __post_init__(self) -> None:
         if self.every < 0:
             raise ValueError(f"eval.every must be >= 0. Got {self.every}.")
@@ -206,12 +218,15 @@ class EvalConfig:
             raise ValueError(f"eval.reset_options must be a list of dicts (env.reset options). "
                              f"Got {self.reset_options!r}.")
         last = self.first_seed + self.episodes - 1
-        if self.episodes and (
+        rows = self._validation_rows()
+        inside_row = any(lo <= self.first_seed and last <= hi for lo, hi in rows)
+        if self.episodes and not inside_row and (
             self.first_seed < TEST_SEEDS.stop or last >= EXPERT_TUNING_SEEDS_FROM
         ):
+            named = "".join(f", or inside the env's validation seeds {lo}..{hi}" for lo, hi in rows)
             raise ValueError(
                 f"eval.first_seed must keep validation seeds in [{TEST_SEEDS.stop}, "
-                f"{EXPERT_TUNING_SEEDS_FROM}) (test seeds are 0..99, expert tuning >= 10000). "
+                f"{EXPERT_TUNING_SEEDS_FROM}) (test seeds are 0..99, expert tuning >= 10000){named}. "
                 f"Got seeds {self.first_seed}..{last}."
             )
         if self.val_batches < 0:
