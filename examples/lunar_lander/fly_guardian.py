@@ -6,8 +6,7 @@ The guardian is loaded with ``GuardianPolicy.from_pretrained`` (a shipped folder
 on the image and the lander's state, one network call a step (50 Hz). Outcomes, Wilson
 intervals and the table are :mod:`fly_pilots`'s. ``--checkpoints RUN`` flies every
 checkpoint of a training run. Seeds starting in the EnvSpec's validation range
-(21000..21199) must lie in it (the closed-loop validation the trainer's eval cannot run:
-it accepts seeds 100..9999 only); any other seeds must meet no reserved range.
+(21000..21199) must lie in it; any other seeds must meet no reserved range.
 
 Run from the repository root::
 

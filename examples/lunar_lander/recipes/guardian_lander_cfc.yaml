@@ -12,9 +12,9 @@
 # passes over the 1,720 training windows) took 25 min 50 s wall, start-up ~25 s.
 #
 # Closed-loop validation is off in the trainer (eval.episodes: 0; the checkpoint is picked
-# by validation loss): the trainer's eval accepts validation seeds in 100..9999 only (the
-# package's own envs' range), and the EnvSpec reserves 21000..21199 for validation. The
-# README's "The guardian" flies the checkpoints on those seeds with evaluate_policy instead.
+# by validation loss), as the measured run had it; the trainer's eval accepts the EnvSpec's
+# validation seeds 21000..21199 (--eval.episodes=20 --eval.first_seed=21000). The README's
+# "The guardian" flies the checkpoints on those seeds with fly_guardian.py.
 policy:
   # Neither preset fits 64x96: "canyon" (stride 1, 2, 1) leaves 27x43x32 = 37k features
   # (a 2.4M-weight dense layer), "drone" (made for 144x256) leaves 1x3. Four layers, three of
