@@ -197,19 +197,18 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         spec = self.decider.CARRY_SPEC
         prefix = SWITCH_CARRY_PREFIX if gate is None else GATE_CARRY_PREFIX
         self._decider_keys = {name: prefix + name for name in spec}
-        # (key, dtype) of each (*B, 1) decision state
-        self._carry_specs = {k: spec[n] for n, k in self._decider_keys.items()}
-        self.decision_state = DecisionState(self._carry_specs)
+        """The decider's carry entry name -> its (*B, 1) key."""
+        self.decision_state = DecisionState({k: spec[n] for n, k in self._decider_keys.items()})
         pilot_state = [PILOT_STATE_KEY] if PILOT_STATE_KEY in attention.in_keys else []
-        self.carried_keys: list[str] = [RECURRENT_STATE_KEY, *pilot_state, *self._carry_specs]
+        self.carried_keys: list[str] = [RECURRENT_STATE_KEY, *pilot_state, *self.decision_state.specs]
         """Every state key the policy reads and writes to ``("next", key)``."""
         own = [cfg.observation_key, *([cfg.state_key] if cfg.state_indices else []), RECURRENT_STATE_KEY, IS_INIT_KEY]
         self.in_keys = [*own, PILOT_ACTION_KEY, *[k for k in attention.in_keys if k not in own],
-                        *self._carry_specs, *([QP_STATE_KEY] if qp.has_model else [])]
+                        *self.decision_state.specs, *([QP_STATE_KEY] if qp.has_model else [])]
         self.out_keys = [ACTION_KEY, GUARDIAN_ACTION_KEY, INTERVENTION_KEY, DISTANCE_KEY,
                          FALLBACK_KEY, GUARDIAN_FALLBACK_KEY, REASON_KEY, QP_STATUS_KEY,
                          *guardian.out_keys[1:], *attention.out_keys,
-                         *[("next", k) for k in self._carry_specs]]
+                         *[("next", k) for k in self.decision_state.specs]]
 
     def carry_over(self, tensordict: TensorDictBase) -> TensorDict:
         """The next step's input from this step's output, as TorchRL's ``step_mdp`` makes it
@@ -250,17 +249,19 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         ok = torch.isfinite(u_G).all(-1) & torch.isfinite(td.get(SALIENCY_KEY)).flatten(1).all(-1)
         return ok if lost is None else ok & ~lost
 
-    def _read_carry(self, td: TensorDictBase, keys: dict[str, str], restart: torch.Tensor | None
+    def _read_carry(self, td: TensorDictBase, restart: torch.Tensor | None, float_dtype: torch.dtype
                     ) -> dict[str, torch.Tensor] | None:
-        """The carry under ``keys`` (name -> key) as (N,) tensors, the start where missing or
-        where ``restart`` (N,) is True; None when every key is missing (all start)."""
+        """The decider's carry as (N,) tensors (floating entries in ``float_dtype``, the
+        centers' dtype a held soft decision is compared in), the start where missing or where
+        ``restart`` (N,) is True; None when every key is missing (all start)."""
         n = td.shape[0]
-        values = {name: td.get(key, None) for name, key in keys.items()}
+        values = {name: td.get(key, None) for name, key in self._decider_keys.items()}
         if all(v is None for v in values.values()):
             return None
         carry = {}
-        for name, key in keys.items():
-            dtype = self._carry_specs[key]
+        for name, key in self._decider_keys.items():
+            dtype = self.decision_state.specs[key]
+            dtype = float_dtype if dtype.is_floating_point else dtype
             v = values[name]
             if v is None:
                 carry[name] = torch.zeros(n, dtype=dtype, device=self.u_low.device)
@@ -271,10 +272,10 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
             carry[name] = v.reshape(n).to(dtype)
         return carry if restart is None else restart_carry(carry, restart)
 
-    def _write_carry(self, td: TensorDictBase, keys: dict[str, str], carry: dict[str, torch.Tensor]) -> None:
+    def _write_carry(self, td: TensorDictBase, carry: dict[str, torch.Tensor]) -> None:
         nxt = td.get("next")  # the guardian's next state made it
-        for name, key in keys.items():
-            nxt.set(key, carry[name].to(self._carry_specs[key]).unsqueeze(-1))
+        for name, key in self._decider_keys.items():
+            nxt.set(key, carry[name].to(self.decision_state.specs[key]).unsqueeze(-1))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if resolve_recurrent_mode(None):
@@ -327,9 +328,7 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         age = td.get(PILOT_AGE_KEY, None)
         age = None if age is None else age.reshape(-1)
         pilot_center, pilot_valid = td.get(PILOT_CENTER_KEY).to(c_G.dtype), td.get(PILOT_VALID_KEY).reshape(-1)
-        carry = self._read_carry(td, self._decider_keys, restart)
-        if carry is not None:  # a held soft decision is compared in the centers' dtype
-            carry = {k: v.to(c_G.dtype) if v.is_floating_point() else v for k, v in carry.items()}
+        carry = self._read_carry(td, restart, c_G.dtype)
         cfg = self.guardian.config
         inputs = DecisionInputs(observation=td.get(cfg.observation_key), state=td.get(cfg.state_key, None),
                                 pilot_center=pilot_center, guardian_center=c_G, pilot_valid=pilot_valid,
@@ -338,7 +337,7 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
         distance = decision.distance
         if distance is None:  # a gate decided: the switch's rule still says where attention differs
             _, _, distance = pilot_attention(pilot_center, c_G, pilot_valid, age, self.switch.config.max_stale_s)
-        self._write_carry(td, self._decider_keys, decision.carry)
+        self._write_carry(td, decision.carry)
         decided = decision.intervention.to(c_G.dtype).reshape(-1)
         u_G_safe = u_G.detach()
         if u_R is None:

@@ -39,7 +39,7 @@ def experiment_env(env_id: str) -> EnvSpec:
 
 def paper_of(spec: EnvSpec) -> Mapping[str, Any]:
     """The paper's numbers shown beside ``spec``'s results (empty where it names none)."""
-    return PAPERS.get(spec.paper, {}) if spec.paper is not None else {}
+    return PAPERS.get(spec.paper, {})
 
 
 def record_fields(spec: EnvSpec, info: Mapping[str, Any]) -> dict[str, Any]:
