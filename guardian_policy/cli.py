@@ -4,6 +4,7 @@
     guardian-policy record RECIPE [--a.b=value ...]          record flights into a LeRobot dataset
     guardian-policy train RECIPE [--a.b=value ...] [--resume] behaviour cloning
     guardian-policy dagger RECIPE [--a.b=value ...] [--rounds=N] cloning, then DAgger rounds
+    guardian-policy finetune RECIPE [--a.b=value ...] [--resume] closed-loop fine-tuning (PPO)
     guardian-policy experiment RECIPE [--out=DIR] [--workers=N] the paper's experiment (main job)
     guardian-policy experiment-merge DIR... --out DIR        join runs split by seed range
     guardian-policy demo [--env canyon|forest] [--out DIR]   the pilots flying alone
@@ -35,6 +36,7 @@ BENCHMARKS = {
     "train": "guardian_policy.bench.train",
     "forest": "guardian_policy.bench.forest",
     "step": "guardian_policy.bench.step",
+    "finetune": "guardian_policy.bench.finetune",
 }
 
 #: subcommand -> module whose ``main(argv)`` takes the rest of the command line
@@ -43,6 +45,9 @@ PASSTHROUGH = {
     "train": ("guardian_policy.training.train", "behaviour-clone a policy (RECIPE [--a.b=value] [--resume])"),
     "dagger": ("guardian_policy.training.dagger",
                "behaviour cloning, then DAgger rounds: record, train, resumable (RECIPE [--rounds=N])"),
+    "finetune": ("guardian_policy.training.finetune",
+                 "closed-loop fine-tuning with TorchRL: PPO, asymmetric critic, teacher guidance "
+                 "(RECIPE [--a.b=value] [--resume])"),
     "experiment": ("guardian_policy.experiment.run",
                    "the paper's simulation experiment, the main job (RECIPE [--out=DIR] [--workers=N])"),
     "experiment-merge": ("guardian_policy.experiment.merge", "merge experiment runs (DIR... --out DIR)"),

@@ -242,6 +242,12 @@ def test_network_pilot_flies_a_guardian_policy_with_its_state():
     assert g.valid and 0 <= g.x <= 1
     pilot.reset()
     np.testing.assert_allclose(pilot.act(obs[0], {}), ref[0], atol=1e-5)
+    # without a key it finds the one (C, H, W) entry, beside a state vector
+    found = NetworkPilot(net)
+    np.testing.assert_allclose(found.act({**obs[0], "state": np.zeros(9, np.float32)}, {}), ref[0], atol=1e-5)
+    assert found.key == "raycast"
+    with pytest.raises(ValueError, match="observation_key"):
+        NetworkPilot(net).act({"a": obs[0]["raycast"], "b": obs[1]["raycast"]}, {})
 
 
 def test_overload_raises_crash_rate_on_canyonrun():

@@ -133,3 +133,32 @@ def test_readme_lerobot_commands_train_then_eval(tmp_path: Path) -> None:
     assert np.isfinite(overall["avg_sum_reward"])
     videos = [tmp_path / p for p in overall["video_paths"]]  # relative to the command's folder
     assert len(videos) == 2 and all(v.stat().st_size > 0 for v in videos)
+
+
+@pytest.mark.slow
+def test_readme_finetune_commands_run_resume_evaluate_and_bench(tmp_path: Path) -> None:
+    """The README's fine-tuning block: a run, its resume, its held-out evaluation and the
+    benchmark, from a scratch folder, shrunk to 64-frame iterations of 40-step flights."""
+    run, resume, evaluate, bench = shell_commands("Fine-tuning in closed loop (`guardian-policy finetune`)")
+    assert run[:2] == ["guardian-policy", "finetune"] and "--resume" in resume
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    short = "{mode: regular, aircraft: f16, control_rate: 20.0, max_steps: 40}"
+    small = {"--collect.frames_per_batch": "64", "--collect.parallel": "false", "--eval.episodes": "1",
+             "--eval.every": "1", "--collect.env_kwargs": short, "--eval.env_kwargs": short,
+             "--ppo.critic_warmup": "0", "--progress": "false"}
+
+    def call(argv: list[str]) -> None:
+        exe = [sys.executable, "-m", "guardian_policy.cli"] if argv[0] == "guardian-policy" else [sys.executable]
+        argv = exe + [str(REPO / a) if a.startswith("recipes/") else a for a in argv[1:]]
+        done = subprocess.run(argv, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, f"{argv} exited {done.returncode}:\n{done.stderr[-4000:]}"
+
+    call(shrink(run, {"--iterations": "1", **small}))
+    call(shrink(resume, {"--iterations": "2", **small}))
+    out = next(a.split("=", 1)[1] for a in run if a.startswith("--output_dir="))
+    steps = [json.loads(ln)["step"] for ln in (tmp_path / out / "metrics.jsonl").read_text().splitlines()
+             if json.loads(ln)["kind"] == "train"]
+    assert steps == [1, 2]
+    call(evaluate + ["--episodes", "1", "--env-kwargs", '{"max_steps": 40}', "--json", "held_out.json"])
+    assert json.loads((tmp_path / "held_out.json").read_text())["episodes"] == 1
+    call(bench + ["--batches", "1", "--frames", "64", "--serial"])

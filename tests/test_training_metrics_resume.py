@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from test_training import TINY, kill_training_after, losses
 
-from guardian_policy.training.loop import _truncate_metrics
+from guardian_policy.training.loop import truncate_metrics
 from guardian_policy.training.train import main
 
 
@@ -32,4 +32,4 @@ def test_resume_drops_a_torn_last_metrics_line(tmp_path: Path, capsys) -> None:
     lines = metrics.read_text().splitlines()
     metrics.write_text("\n".join([lines[0], lines[1][:10], *lines[2:]]) + "\n")
     with pytest.raises(ValueError, match=rf"{metrics} line 2 must be a JSON object"):
-        _truncate_metrics(metrics, 9)
+        truncate_metrics(metrics, 9)

@@ -78,6 +78,9 @@ class EnvSpec:
                                 (ray images with a waypoint channel)
     ``video_image``, ``video_scale``  how a flight video draws the observation
                                 (``"raycast"`` or ``"rgb"``; display pixels per pixel)
+    ``privileged_state``        ``info -> float32 (P,)``: what an asymmetric critic may
+                                read that the guardian does not see (the fine-tuner's
+                                value network); None: the critic reads ``"state"``
     ``reserved_seeds``          ``(first, last, use)`` seed ranges of recordings,
                                 validation, tuning and identification: no evaluation
                                 or experiment flight may use them
@@ -104,6 +107,7 @@ class EnvSpec:
     attention_analysis: bool = False
     video_image: str = "rgb"
     video_scale: int = 1
+    privileged_state: CodeRef | None = None
     reserved_seeds: tuple[tuple[int, int, str], ...] = ()
 
     def __post_init__(self) -> None:
@@ -120,7 +124,7 @@ class EnvSpec:
                 raise ValueError(f"EnvSpec.{name} must be a tuple of non-empty strings. Got {value!r}.")
         if not self.action_names:
             raise ValueError("EnvSpec.action_names must name at least one action entry. Got ().")
-        for name in ("expert", "record_fields", "reset_options", "qp_model"):
+        for name in ("expert", "record_fields", "reset_options", "qp_model", "privileged_state"):
             value = getattr(self, name)
             if value is not None and not callable(value) and not _is_ref(value):
                 raise ValueError(f"EnvSpec.{name} must be a callable, a 'module:attr' string or None. "

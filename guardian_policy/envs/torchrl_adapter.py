@@ -33,7 +33,7 @@ import gymnasium as gym
 import torch
 from tensordict.utils import unravel_key
 from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, Transform, TransformedEnv
-from torchrl.envs.libs.gym import GymEnv
+from torchrl.envs.libs.gym import GymEnv, GymWrapper
 
 from guardian_policy.envs.spec import image_entry
 from guardian_policy.keys import ENV_STATE_KEY, OBSERVATION_KEY
@@ -103,7 +103,7 @@ def _renames(names: Sequence[str], wanted: dict[str, str]) -> list[tuple[str, st
 
 
 def torchrl_env(
-    env_id: str,
+    env_id: str | gym.Env,
     *,
     policy: Any = None,
     transforms: Sequence[Transform] = (),
@@ -130,7 +130,9 @@ def torchrl_env(
     Args:
         env_id: a gymnasium id (``guardian_policy/CanyonRun-v0``,
             ``guardian_policy/ForestTarget-v0``, or one of yours) with a Dict observation of
-            one ``(C, H, W)`` image and optionally a ``"state"`` vector.
+            one ``(C, H, W)`` image and optionally a ``"state"`` vector; or a gymnasium env
+            already made (wrapped as it is, by TorchRL's ``GymWrapper``; ``env_kwargs``
+            must then be empty).
 
     Keyword Args:
         policy: the TensorDict module to be flown (duck-typed: the ``make_tensordict_primer()``
@@ -160,8 +162,11 @@ def torchrl_env(
         >>> td["observation"].shape, td["state"].shape, td["action"].shape  # doctest: +SKIP
         (torch.Size([20, 3, 19, 33]), torch.Size([20, 9]), torch.Size([20, 2]))
     """
-    if not isinstance(env_id, str):
-        raise TypeError(f"env_id must be a gymnasium id (str). Got {type(env_id).__name__}.")
+    if not isinstance(env_id, str | gym.Env):
+        raise TypeError(f"env_id must be a gymnasium id (str) or a gymnasium env. Got {type(env_id).__name__}.")
+    if isinstance(env_id, gym.Env) and env_kwargs:
+        raise ValueError(f"env_kwargs apply to a gymnasium id; env_id is an env already made. "
+                         f"Got {sorted(env_kwargs)}.")
     for name, value in (("observation_key", observation_key), ("state_key", state_key)):
         if not (isinstance(value, str) and value and value != "next"):
             raise ValueError(f"{name} must be a non-empty key other than 'next'. Got {value!r}.")
@@ -171,7 +176,11 @@ def torchrl_env(
     for t in transforms:
         if not isinstance(t, Transform):
             raise TypeError(f"transforms must be TorchRL Transforms. Got {type(t).__name__}.")
-    base = GymEnv(env_id, **(gym_env_kwargs or {}), **env_kwargs)
+    if isinstance(env_id, gym.Env):
+        base = GymWrapper(env_id, **(gym_env_kwargs or {}))
+        env_id = getattr(env_id.spec, "id", None) or type(env_id.unwrapped).__name__
+    else:
+        base = GymEnv(env_id, **(gym_env_kwargs or {}), **env_kwargs)
     space = base._env.observation_space
     if not isinstance(space, gym.spaces.Dict):
         raise ValueError(f"env_id must name an env with a Dict observation (an image and a state vector). "

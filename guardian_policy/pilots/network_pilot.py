@@ -25,11 +25,13 @@ class NetworkPilot(Pilot):
 
     Args:
         module: the network (e.g. ``GuardianPolicy.from_pretrained("canyon_pilot")``).
-        observation_key: the image entry of the env's Dict observation.
+        observation_key: the image entry of the env's Dict observation; None: its one entry
+            shaped (C, H, W), found at the first step (an error names the entries when there
+            are several or none).
         dt: control period (s), for the gaze clock.
     """
 
-    def __init__(self, module: Any, observation_key: str = "raycast", dt: float = 0.05) -> None:
+    def __init__(self, module: Any, observation_key: str | None = None, dt: float = 0.05) -> None:
         if not callable(module):
             raise TypeError(f"module must be a callable TensorDict module. Got {type(module).__name__}.")
         self.module, self.key, self.dt = module, observation_key, float(dt)
@@ -43,6 +45,12 @@ class NetworkPilot(Pilot):
 
     @torch.no_grad()
     def act(self, observation: Any, info: dict) -> np.ndarray:
+        if isinstance(observation, dict) and self.key is None:
+            images = [k for k, v in observation.items() if np.ndim(v) == 3]
+            if len(images) != 1:
+                raise ValueError(f"observation_key must name the image entry: the observation has "
+                                 f"{len(images)} entries shaped (C, H, W) {images} among {sorted(observation)}.")
+            self.key = images[0]
         image = observation[self.key] if isinstance(observation, dict) else observation
         td = TensorDict({"observation": torch.as_tensor(np.asarray(image), dtype=torch.float32)[None],
                          "is_init": torch.tensor([[self._first]])}, [1])

@@ -63,6 +63,12 @@ HUB_FILES = (CONFIG_NAME, WEIGHTS_NAME, MODEL_CARD_NAME)
 """What a Hub repo of a guardian holds, and all that is fetched from one."""
 
 
+def _is_key(key: object) -> bool:
+    """A TensorDict key: a non-empty string or a non-empty tuple of them."""
+    return (isinstance(key, str) and bool(key)) or (
+        isinstance(key, tuple) and bool(key) and all(isinstance(k, str) and k for k in key))
+
+
 def build_core(config: GuardianConfig, input_size: int) -> RecurrentCore:
     """The recurrent head the config asks for."""
     if config.head == "cfc":
@@ -119,6 +125,12 @@ class GuardianPolicy(TensorDictModuleBase):
         default_recurrent_mode: mode outside a ``set_recurrent_mode`` context.
         recurrent_state_key: where the recurrent state is read and written
             (``("next", key)``); see :attr:`recurrent_state_key`.
+        head_output_key: also write the action head's raw output there (``(*B[, T], A)``
+            pre-tanh values for ``action_head="tanh"``): the location of the
+            :mod:`~guardian_policy.training.finetune` actor's ``TanhNormal``, whose
+            deterministic sample is then this policy's action. None: not written.
+        action_key: where the action is written; None: not written (the fine-tuner's actor
+            writes its sampled action under ``"action"`` and must not have it overwritten).
 
     Examples:
         >>> import torch
@@ -137,6 +149,8 @@ class GuardianPolicy(TensorDictModuleBase):
         write_saliency: bool = True,
         default_recurrent_mode: bool | None = None,
         recurrent_state_key: NestedKey = RECURRENT_STATE_KEY,
+        head_output_key: NestedKey | None = None,
+        action_key: NestedKey | None = ACTION_KEY,
     ) -> None:
         super().__init__()
         if not isinstance(config, GuardianConfig):
@@ -151,6 +165,13 @@ class GuardianPolicy(TensorDictModuleBase):
         )
         self.write_saliency = write_saliency
         self._recurrent_mode = default_recurrent_mode
+        for name, key in (("head_output_key", head_output_key), ("action_key", action_key)):
+            if key is not None and not _is_key(key):
+                raise ValueError(f"{name} must be None or a non-empty string or tuple of strings. Got {key!r}.")
+        if head_output_key is not None and head_output_key in (action_key, config.observation_key):
+            raise ValueError(f"head_output_key must differ from action_key and the observation key. "
+                             f"Got {head_output_key!r}.")
+        self.head_output_key, self.action_key = head_output_key, action_key
         self.recurrent_state_key = recurrent_state_key
 
     # --- TorchRL plumbing ---
@@ -163,8 +184,7 @@ class GuardianPolicy(TensorDictModuleBase):
 
     @recurrent_state_key.setter
     def recurrent_state_key(self, key: NestedKey) -> None:
-        if not (isinstance(key, str) and key) and not (isinstance(key, tuple) and key
-                                                       and all(isinstance(k, str) and k for k in key)):
+        if not _is_key(key):
             raise ValueError(f"recurrent_state_key must be a non-empty string or tuple of strings. Got {key!r}.")
         if key in (self.config.observation_key, self.config.state_key, IS_INIT_KEY, ACTION_KEY):
             raise ValueError(f"recurrent_state_key must differ from the keys the policy reads and writes. Got {key!r}.")
@@ -172,7 +192,8 @@ class GuardianPolicy(TensorDictModuleBase):
         self.in_keys = [self.config.observation_key, key, IS_INIT_KEY]
         if self.config.state_indices:
             self.in_keys.insert(1, self.config.state_key)
-        self.out_keys = [ACTION_KEY, SALIENCY_KEY, CENTER_KEY, ("next", key)]
+        written = (self.action_key, SALIENCY_KEY, CENTER_KEY, ("next", key), self.head_output_key)
+        self.out_keys = [k for k in written if k is not None]
 
     @property
     def recurrent_mode(self) -> bool:
@@ -253,8 +274,12 @@ class GuardianPolicy(TensorDictModuleBase):
         obs, dt = obs.to(dtype), dt.to(dtype)
         state = None if state is None else state.to(dtype)
         proprio = self._read_state_vector(tensordict, obs.shape[:2])
-        action, states, saliency = self.run(obs, state, is_init, dt, proprio)
-        tensordict.set(ACTION_KEY, write_sequence(action, batch_shape))
+        action, states, saliency, head_output = self.run(obs, state, is_init, dt, proprio,
+                                                         return_head_output=True)
+        if self.action_key is not None:
+            tensordict.set(self.action_key, write_sequence(action, batch_shape))
+        if self.head_output_key is not None:
+            tensordict.set(self.head_output_key, write_sequence(head_output, batch_shape))
         tensordict.set(("next", self.recurrent_state_key), write_sequence(states, batch_shape))
         if saliency is not None:
             center = weighted_center(saliency.flatten(0, 1))[0].view(*saliency.shape[:2], 2)
@@ -362,9 +387,9 @@ class GuardianPolicy(TensorDictModuleBase):
         """Load a policy saved by :meth:`save_pretrained`: a shipped name, a folder or a Hub id.
 
         ``name_or_path`` is, in this order: an existing folder (a saved policy, or a training
-        run whose best checkpoint is taken); a shipped name (:func:`available_pretrained`,
-        a bare name matching ``SHIPPED_NAME``); a Hugging Face Hub id ``"org/name"`` (exactly
-        one ``/``, never ``..``), read from the local Hub cache, by ``huggingface_hub``'s
+        run whose best checkpoint is taken, its last one where it evaluated none); a shipped
+        name (:func:`available_pretrained`, a bare name matching ``SHIPPED_NAME``); a Hugging
+        Face Hub id ``"org/name"`` (exactly one ``/``, never ``..``), read from the local Hub cache, by ``huggingface_hub``'s
         ``snapshot_download`` (see :mod:`~guardian_policy.policies.hub`). While
         ``HF_HUB_OFFLINE`` is set nothing is downloaded: the snapshot must be in the cache.
 
@@ -558,10 +583,12 @@ def resolve_pretrained(name_or_path: str | Path, *, revision: str | None = None,
     elif revision is not None:
         raise ValueError(f"revision applies to Hub ids 'org/name' only. Got name_or_path="
                          f"{str(name_or_path)!r}, revision={revision!r}.")
-    best = path / "checkpoints" / "best.json"
-    if path.is_dir() and not (path / WEIGHTS_NAME).is_file() and best.is_file():
-        # a training run folder: its best checkpoint (chosen by the closed-loop metric)
-        path = best.parent / checkpoint_name(read_json(best).get("path"), best)
+    best, last = path / "checkpoints" / "best.json", path / "checkpoints" / "last.json"
+    if path.is_dir() and not (path / WEIGHTS_NAME).is_file() and (best.is_file() or last.is_file()):
+        # a training run folder: its best checkpoint (chosen by the closed-loop metric), or
+        # its last one where the run evaluated none
+        pointer = best if best.is_file() else last
+        path = pointer.parent / checkpoint_name(read_json(pointer).get("path"), pointer)
     if not path.is_dir():
         raise FileNotFoundError(
             f"name_or_path must be a shipped policy name {available_pretrained()}, a folder "

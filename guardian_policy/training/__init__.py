@@ -1,4 +1,5 @@
-"""Behaviour cloning of guardian policies on LeRobot datasets, checkpoints, pretrained export.
+"""Behaviour cloning of guardian policies on LeRobot datasets, closed-loop fine-tuning,
+checkpoints, pretrained export.
 
 ==========================  ===========================================================
 module                      does
@@ -7,6 +8,11 @@ module                      does
 :mod:`.train`               ``guardian-policy train RECIPE [--a.b=value ...] [--resume]``
 :mod:`.dagger`              ``guardian-policy dagger RECIPE [--rounds=N]``: cloning, then DAgger rounds
 :mod:`.loop`                the training loop (``train(cfg) -> final metrics``)
+:mod:`.finetune`            ``guardian-policy finetune RECIPE [--resume]``: PPO in closed loop
+                            (TorchRL), asymmetric critic, teacher guidance (``finetune.finetune(cfg)``)
+:mod:`.finetune_config`     ``FinetuneConfig`` (``recipes/finetune_canyon_cfc.yaml``)
+:mod:`.finetune_env`        ``TeacherFlights``: teacher labels, privileged state, seed stream
+:mod:`.finetune_modules`    the guardian as ``ProbabilisticActor``, the critic, the teacher loss
 :mod:`.sampling`            batch order as a function of (seed, step): exact resumes
 :mod:`.augment`             raycast noise; brightness / contrast / saturation for RGB
 :mod:`.evaluation`          closed-loop flights on fixed seeds, with confidence intervals
@@ -39,6 +45,7 @@ __all__ = [
     "EvalConfig",
     "OptimConfig",
     "TrainConfig",
+    "FinetuneConfig",
     "evaluate_policy",
     "export_pretrained",
 ]
@@ -50,6 +57,10 @@ def __getattr__(name: str):
         from guardian_policy.training.export import export_pretrained
 
         return export_pretrained
+    if name == "FinetuneConfig":
+        from guardian_policy.training.finetune_config import FinetuneConfig
+
+        return FinetuneConfig
     if name == "evaluate_policy":
         # the training namespace loads its envs and policies on use
         from guardian_policy.training.evaluation import evaluate_policy

@@ -112,6 +112,7 @@ def save_checkpoint(
     config_yaml: str,
     extra: dict[str, Any] | None = None,
     train_weights: dict[str, torch.Tensor] | None = None,
+    modules: dict[str, torch.nn.Module] | None = None,
 ) -> Path:
     """Write ``checkpoints/step_XXXXXX`` atomically and point ``last.json`` at it.
 
@@ -122,6 +123,9 @@ def save_checkpoint(
         extra: plain values to keep (best metric, history), restored by :func:`load_checkpoint`.
         train_weights: with an EMA as ``policy``, the training weights' state dict, kept in
             the state file for ``--resume``.
+        modules: more modules trained beside ``policy`` (a critic, an exploration scale),
+            by name; their state dicts go into the state file.
+        scheduler: None where the run has no learning-rate schedule.
 
     Returns:
         the checkpoint folder.
@@ -136,12 +140,15 @@ def save_checkpoint(
     state = {
         "step": int(step),
         "optimizer": optimizer.state_dict(),
-        "scheduler": scheduler.state_dict(),
+        "scheduler": {} if scheduler is None else scheduler.state_dict(),
         "rng": rng_state(),
         "extra_json": json.dumps(extra or {}),
     }
     if train_weights is not None:
         state["train_weights"] = {k: v.detach().cpu() for k, v in train_weights.items()}
+    if modules:
+        state["modules"] = {name: {k: v.detach().cpu() for k, v in m.state_dict().items()}
+                            for name, m in modules.items()}
     torch.save(state, tmp / STATE_NAME)
     if final.exists():  # a re-save of the same step (e.g. after a resume): replace it
         shutil.rmtree(final)
@@ -183,9 +190,12 @@ def prune_checkpoints(run_dir: str | Path, keep_last: int) -> None:
 
 def load_checkpoint(
     path: str | Path, policy: Any, optimizer: torch.optim.Optimizer, scheduler: Any,
-    ema: Any | None = None,
+    ema: Any | None = None, modules: dict[str, torch.nn.Module] | None = None,
 ) -> tuple[int, dict[str, Any]]:
     """Restore weights, optimizer, scheduler and RNG states; return ``(step, extra)``.
+
+    ``modules`` (by name) get the state dicts :func:`save_checkpoint` kept of its ``modules``;
+    ``scheduler`` may be None where the run has none.
 
     With ``ema`` (a policy of the same architecture), the checkpoint's weights go into it and
     the training weights kept by :func:`save_checkpoint` into ``policy``.
@@ -215,7 +225,14 @@ def load_checkpoint(
         if "train_weights" in state:
             raise ValueError(f"checkpoint {path} holds an EMA: resume with the run's own optim.ema_decay.")
         load_weights_into(policy, weights, path / WEIGHTS_NAME)
+    saved = state.get("modules", {})
+    for name, module in (modules or {}).items():
+        if name not in saved:
+            raise ValueError(f"{path / STATE_NAME} holds no state of {name!r} (it has {sorted(saved)}): "
+                             "it was written by another kind of run.")
+        load_weights_into(module, saved[name], path / STATE_NAME)
     optimizer.load_state_dict(state["optimizer"])
-    scheduler.load_state_dict(state["scheduler"])
+    if scheduler is not None:
+        scheduler.load_state_dict(state["scheduler"])
     set_rng_state(state["rng"])
     return int(state["step"]), json.loads(state["extra_json"])

@@ -30,6 +30,8 @@ seeds              used for
                    model (``python -m guardian_policy.sysid.fixed_wing``)
 30000 .. 30099     ForestTarget model identification: flights identifying the QP's
                    quadrotor model (``python -m guardian_policy.sysid.quadrotor``)
+100000 .. 199999   CanyonRun fine-tuning: the flights closed-loop fine-tuning learns from
+                   (``recipes/finetune_canyon_cfc.yaml``, ``collect.first_seed``)
 =================  ==============================================================
 
 The experiment refuses evaluation or tuning seeds that meet a reserved range of its env

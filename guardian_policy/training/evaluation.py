@@ -48,6 +48,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+import yaml
 from tqdm import tqdm
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
@@ -57,6 +58,7 @@ from guardian_policy.pilots.flight import info_figures
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.policies.modeling_guardian import resolve_pretrained
 from guardian_policy.training.config import parse_config
+from guardian_policy.training.finetune_config import FINETUNE_SECTION, parse_finetune_config
 from guardian_policy.utils.env_ids import check_env_id
 from guardian_policy.utils.machine import kernel_fingerprint
 from guardian_policy.utils.stats import wilson_interval
@@ -253,8 +255,8 @@ def format_figures(out: Mapping[str, Any]) -> str:
 def policy_env(name_or_path: str) -> dict[str, Any] | None:
     """The env a saved policy was last flown on: ``{"env_id", "env_kwargs", "reset_options"}``.
 
-    A training run or checkpoint: its recipe's closed-loop validation env (``eval.*`` of
-    ``train_config.yaml``, parsed as the trainer parses it); a shipped policy: the env of its
+    A training or fine-tuning run or checkpoint: its recipe's closed-loop validation env
+    (``eval.*`` of ``train_config.yaml``, parsed as its command parses it); a shipped policy: the env of its
     held-out test (``training_summary.json``). None if the folder records neither. The
     evaluation CLI flies a policy on it unless told otherwise, so that a policy trained on a
     non-default sensor (``ray_supersample``, ``fov_deg``) is not scored on images it never saw.
@@ -262,7 +264,9 @@ def policy_env(name_or_path: str) -> dict[str, Any] | None:
     folder = resolve_pretrained(name_or_path)
     recipe, summary = folder / "train_config.yaml", folder / "training_summary.json"
     if recipe.is_file():
-        ev = parse_config([str(recipe)]).eval
+        raw = yaml.safe_load(recipe.read_text()) or {}
+        parse = parse_finetune_config if FINETUNE_SECTION in raw else parse_config
+        ev = parse([str(recipe)]).eval
         env: Mapping[str, Any] | None = {"env_id": ev.env_id, "env_kwargs": ev.env_kwargs,
                                          "reset_options": ev.reset_options}
     elif summary.is_file():

@@ -148,7 +148,9 @@ def check_eval_metric(cfg: TrainConfig) -> None:
                          f"{[f for f in figures if f in METRICS]}. Got {e.metric!r}.")
 
 
-def _prepare_run_dir(cfg: TrainConfig, main: bool) -> Path:
+def prepare_run_dir(cfg: Any, main: bool = True) -> Path:
+    """``cfg.output_dir``, created; emptied with ``cfg.overwrite``; an existing run is an error
+    unless ``cfg.resume`` (any config with those three fields)."""
     run_dir = Path(cfg.output_dir)
     if main:
         has_run = (run_dir / ckpt.CHECKPOINTS).exists() or (run_dir / "metrics.jsonl").exists()
@@ -163,7 +165,7 @@ def _prepare_run_dir(cfg: TrainConfig, main: bool) -> Path:
     return run_dir
 
 
-def _truncate_metrics(path: Path, step: int) -> None:
+def truncate_metrics(path: Path, step: int) -> None:
     """Keep the metric lines up to ``step`` (a killed run logged past its last checkpoint).
 
     A last line that is not JSON is the trace of a kill in the middle of its write: it is
@@ -234,7 +236,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     start_weights = _initial_weights(cfg)
 
     # --- run folder: config, dataset fingerprint ---
-    run_dir = _prepare_run_dir(cfg, main)
+    run_dir = prepare_run_dir(cfg, main)
     accelerator.wait_for_everyone()
     config_yaml = draccus.dump(cfg)
     last = ckpt.read_pointer(run_dir) if cfg.resume else None
@@ -296,7 +298,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         # TensorBoard loads only when a run logs to it
         from torch.utils.tensorboard import SummaryWriter
 
-        _truncate_metrics(metrics_path, start)
+        truncate_metrics(metrics_path, start)
         writer = SummaryWriter(str(run_dir / "tb"), purge_step=start + 1 if start else None)
         print(f"train: {len(train_eps)} episodes / {len(train_ds)} windows, val: {len(val_eps)} "
               f"episodes; {world} process(es) on {device}", file=sys.stderr)

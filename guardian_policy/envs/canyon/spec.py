@@ -34,7 +34,9 @@ CANYON_SPEC = EnvSpec(
     qp_model="guardian_policy.coop.linear_models:fixed_wing_model",
     task="Fly down the canyon, catch the waypoints, avoid walls and obstacles.",
     attention_analysis=True, video_image="raycast", video_scale=16,
+    privileged_state="guardian_policy.envs.canyon.privileged:privileged_state",
     reserved_seeds=((1000, 1087, "expert demonstration"), (1200, 1999, "DAgger"),
                     (2000, 2049, "pilot demonstration"), (5000, 5099, "validation"),
-                    (10_000, 19_999, "expert tuning"), (20_000, 20_999, "model identification")),
+                    (10_000, 19_999, "expert tuning"), (20_000, 20_999, "model identification"),
+                    (100_000, 199_999, "fine-tuning")),
 )

@@ -1,0 +1,202 @@
+"""The fine-tuning config: draccus dataclasses that ``recipes/finetune_*.yaml`` and
+``--a.b=value`` fill (``guardian-policy finetune RECIPE``).
+
+Defaults are the recipe's (``recipes/finetune_canyon_cfc.yaml``); every field is documented
+where it is declared.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
+from guardian_policy.training.config import EvalConfig
+from guardian_policy.utils.recipes import parse_recipe
+
+FINETUNE_SECTION = "collect"
+"""The section that tells a fine-tuning recipe from a training one (``train_config.yaml`` of a
+checkpoint holds either)."""
+
+
+def _positive(owner: str, obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if isinstance(value, bool) or not (isinstance(value, int | float) and value > 0 and math.isfinite(value)):
+            raise ValueError(f"{owner}.{name} must be a positive number. Got {value!r}.")
+
+
+@dataclass
+class CollectConfig:
+    """The collector: flights of the fine-tuning seed stream, in parallel."""
+
+    env_id: str = CANYON_RUN_ID
+    env_kwargs: dict[str, Any] = field(
+        default_factory=lambda: {"mode": "regular", "aircraft": "f16", "control_rate": 20.0})
+    """Keyword arguments of ``gymnasium.make``."""
+    num_envs: int = 2
+    """Flights flown side by side (TorchRL ``ParallelEnv`` workers, or ``SerialEnv`` with
+    ``parallel: false``)."""
+    parallel: bool = True
+    """One worker process per flight (``ParallelEnv``); false: all in this process (``SerialEnv``)."""
+    frames_per_batch: int = 2048
+    """Frames collected per iteration, over all flights; a multiple of
+    ``num_envs * ppo.sequence_length``."""
+    first_seed: int = 100_000
+    """World seed of flight 0; flight ``k`` flies ``first_seed + k`` (CanyonRun's fine-tuning
+    seeds 100000..199999 in the seeds table of :mod:`guardian_policy.training.config`)."""
+    crash_penalty: float = 5.0
+    """Subtracted from the env's reward on the step that crashes: the fine-tuning reward is the
+    paper's (+0.5 a waypoint, +0.0001 a step) minus this. 5.0 is ten waypoints, about half a
+    9 km flight's: a crash late in a flight, with few waypoints left to lose, still costs
+    as much as the waypoints an early one forgoes. The reported figures use the paper's reward."""
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "frames_per_batch"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"collect.{name} must be a positive integer. Got {value!r}.")
+        if isinstance(self.first_seed, bool) or not (isinstance(self.first_seed, int) and self.first_seed >= 0):
+            raise ValueError(f"collect.first_seed must be a non-negative integer. Got {self.first_seed!r}.")
+        if not (math.isfinite(self.crash_penalty) and self.crash_penalty >= 0):
+            raise ValueError(f"collect.crash_penalty must be >= 0. Got {self.crash_penalty!r}.")
+
+
+@dataclass
+class PPOConfig:
+    """Clipped PPO (TorchRL's ``ClipPPOLoss``) with GAE, on sequences for the recurrent actor."""
+
+    gamma: float = 0.995
+    """Discount per control step: at 20 Hz a horizon of about 10 s, 1.1 km of flight, beyond
+    the ray image's 800 m."""
+    lmbda: float = 0.95
+    """GAE's lambda."""
+    clip_epsilon: float = 0.1
+    """PPO's ratio clip."""
+    epochs: int = 4
+    """Passes over each iteration's frames."""
+    sequence_length: int = 32
+    """Frames per sequence of the recurrent loss: each starts from the recurrent state stored
+    when it was collected (TorchRL's recurrent mode)."""
+    minibatch_sequences: int = 16
+    """Sequences per optimizer step."""
+    actor_lr: float = 3e-5
+    """Adam's step size for the guardian (small: it starts from a cloned policy)."""
+    critic_lr: float = 1e-3
+    """Adam's step size for the value network."""
+    critic_warmup: int = 3
+    """Iterations that train only the critic before the actor moves (its first advantages
+    would be noise)."""
+    init_scale: float = 0.1
+    """Initial standard deviation of the exploration noise, before the tanh (per action)."""
+    entropy_coeff: float = 0.0
+    """Weight of the entropy bonus."""
+    critic_coeff: float = 1.0
+    """Weight of the value loss."""
+    max_grad_norm: float = 1.0
+    """Gradient clipping of each optimizer step."""
+    critic_hidden: int = 256
+    """Width of the critic's two hidden layers."""
+
+    def __post_init__(self) -> None:
+        _positive("ppo", self, "gamma", "lmbda", "clip_epsilon", "actor_lr", "critic_lr", "init_scale",
+                  "critic_coeff", "max_grad_norm")
+        for name in ("epochs", "sequence_length", "minibatch_sequences", "critic_hidden"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"ppo.{name} must be a positive integer. Got {value!r}.")
+        if not (self.gamma <= 1 and self.lmbda <= 1):
+            raise ValueError(f"ppo.gamma and ppo.lmbda must be in (0, 1]. Got {self.gamma}, {self.lmbda}.")
+        if isinstance(self.critic_warmup, bool) or not (isinstance(self.critic_warmup, int) and self.critic_warmup >= 0):
+            raise ValueError(f"ppo.critic_warmup must be a non-negative integer. Got {self.critic_warmup!r}.")
+        if not self.entropy_coeff >= 0:
+            raise ValueError(f"ppo.entropy_coeff must be >= 0. Got {self.entropy_coeff!r}.")
+
+
+@dataclass
+class TeacherConfig:
+    """Teacher guidance: an imitation loss towards the privileged expert's label of the
+    collected frames, added to PPO's, with a weight that decays per iteration."""
+
+    loss: str = "nll"
+    """``nll``: the negative log-likelihood of the label under the actor (ADVISOR's imitation
+    term; its gradient has PPO's scale); ``mse``: the squared error of the deterministic action
+    (outweighed by PPO about 1 / sigma times over)."""
+    weight: float = 1.0
+    """Weight of the teacher loss at iteration 0 (0: pure PPO)."""
+    decay: float = 0.98
+    """Factor applied to the weight after each iteration (1: constant)."""
+    min_weight: float = 0.05
+    """The weight never decays below this."""
+    anchor_weight: float = 0.0
+    """Weight of ``KL(pi || pi_0)``, the actor's distance from the policy it started from
+    (``init_from`` with ``ppo.init_scale``), on the collected frames; constant (0: none)."""
+
+    def __post_init__(self) -> None:
+        if self.loss not in ("nll", "mse"):
+            raise ValueError(f"teacher.loss must be 'nll' or 'mse'. Got {self.loss!r}.")
+        if not (math.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
+            raise ValueError(f"teacher.anchor_weight must be >= 0. Got {self.anchor_weight!r}.")
+        if not (self.weight >= 0 and 0 < self.decay <= 1 and 0 <= self.min_weight):
+            raise ValueError(f"teacher must have weight >= 0, decay in (0, 1] and min_weight >= 0. Got "
+                             f"weight={self.weight!r}, decay={self.decay!r}, min_weight={self.min_weight!r}.")
+
+    def at(self, iteration: int) -> float:
+        """The weight at ``iteration`` (0-based)."""
+        return max(self.weight * self.decay ** iteration, min(self.min_weight, self.weight))
+
+
+@dataclass
+class FinetuneConfig:
+    """``guardian-policy finetune RECIPE [--a.b=value ...]``: closed-loop fine-tuning of a guardian."""
+
+    init_from: str = "canyon_cfc"
+    """The policy fine-tuned: a shipped name, a folder, or a training run (its best checkpoint).
+    Its ``action_head`` must be ``tanh`` (the actor's TanhNormal is built on it)."""
+    collect: CollectConfig = field(default_factory=CollectConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    eval: EvalConfig = field(default_factory=lambda: EvalConfig(every=15, episodes=40, metric="crash_rate"))
+    """Closed-loop checkpoint choice: the deterministic guardian flies the validation seeds every
+    ``every`` iterations (``every`` counts iterations here). ``metric: crash_rate`` is
+    minimized, the others maximized."""
+    output_dir: str = "runs/finetune_canyon_cfc"
+    """Run folder: config, checkpoints (``GuardianPolicy.from_pretrained`` loads the run),
+    ``metrics.jsonl``, TensorBoard events under ``tb/``."""
+    iterations: int = 100
+    """Collect-and-optimize iterations (``iterations * collect.frames_per_batch`` frames)."""
+    seed: int = 0
+    """Seeds the critic's initialization, the exploration noise and the minibatch order."""
+    save_every: int = 5
+    """Write a resumable checkpoint every this many iterations (and at the end)."""
+    keep_last: int = 2
+    """Periodic checkpoints kept (the best one is kept besides)."""
+    num_threads: int = 1
+    """torch intra-op threads of the learner."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    resume: bool = False
+    """Continue the run in ``output_dir`` from its last checkpoint."""
+    overwrite: bool = False
+    """Delete an existing ``output_dir`` first."""
+
+    def __post_init__(self) -> None:
+        for name in ("iterations", "save_every", "keep_last", "num_threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be a positive integer. Got {value!r}.")
+        if self.resume and self.overwrite:
+            raise ValueError("resume and overwrite must not both be true. Got both.")
+        chunk = self.collect.num_envs * self.ppo.sequence_length
+        if self.collect.frames_per_batch % chunk:
+            raise ValueError(f"collect.frames_per_batch must be a multiple of collect.num_envs x "
+                             f"ppo.sequence_length = {chunk}. Got {self.collect.frames_per_batch}.")
+        if self.eval.env_id != self.collect.env_id:
+            raise ValueError(f"eval.env_id must be the env fine-tuned on, collect.env_id "
+                             f"{self.collect.env_id!r}. Got {self.eval.env_id!r}.")
+
+
+def parse_finetune_config(argv: list[str]) -> FinetuneConfig:
+    """FinetuneConfig from ``[RECIPE, --overrides...]``; a bare ``--resume`` means ``--resume=true``."""
+    return parse_recipe(FinetuneConfig, argv, flags=("resume", "overwrite"))
