@@ -26,11 +26,15 @@ ppo:
   critic_lr: 1.0e-3
   critic_warmup: 3
   init_scale: 0.1
+# guidance: KL to the cloned policy (anchor_weight), no online teacher term (weight 0): of the
+# three settings measured (docs/finetune_log.md), the teacher's MSE (A) and NLL (B) let the
+# guardian drift from what cloning taught; the anchor (C) held it.
 teacher:
   loss: nll
-  weight: 1.0
+  weight: 0.0
   decay: 0.98
   min_weight: 0.05
+  anchor_weight: 1.0
 eval:
   env_id: guardian_policy/CanyonRun-v0
   env_kwargs: {mode: regular, aircraft: f16, control_rate: 20.0}

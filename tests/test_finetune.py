@@ -106,7 +106,8 @@ def toy_config(policy, out, **overrides) -> FinetuneConfig:
             "--collect.env_kwargs={}", "--collect.num_envs=2", "--collect.parallel=false",
             "--collect.frames_per_batch=64", "--collect.first_seed=1000", "--ppo.sequence_length=8",
             "--ppo.minibatch_sequences=4", "--ppo.critic_warmup=0", f"--eval.env_id={TOY_ID}",
-            "--eval.env_kwargs={}", "--eval.first_seed=100", "--eval.episodes=0", "--progress=false"]
+            "--eval.env_kwargs={}", "--eval.first_seed=100", "--eval.episodes=0", "--progress=false",
+            "--teacher.anchor_weight=0.0"]
     argv += [f"--{k}={v}" for k, v in overrides.items()]
     return parse_finetune_config(argv)
 
@@ -201,6 +202,10 @@ def test_teacher_flights_stream_seeds_per_worker_and_penalize_crashes():
     assert crashed and reward == pytest.approx(-(-1.0 - TARGET) ** 2 - 2.0)
     _, reward, crashed, _, _ = env.step(np.array([0.0], np.float32))
     assert not crashed and reward == pytest.approx(-TARGET ** 2)
+    unlabelled = TeacherFlights(gym.make(TOY_ID), first_seed=500, with_teacher=False)
+    assert TEACHER_KEY not in unlabelled.observation_space.spaces and unlabelled.expert is None
+    obs, _ = unlabelled.reset()
+    assert TEACHER_KEY not in obs and obs[FLIGHT_KEY].tolist() == [0]
     with pytest.raises(ValueError, match="start_flight"):
         TeacherFlights(gym.make(TOY_ID), first_seed=0, worker=1, workers=3, start_flight=3)
     with pytest.raises(ValueError, match="crash_penalty"):

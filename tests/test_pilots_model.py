@@ -215,7 +215,24 @@ def test_noop_and_sensor_limited():
 
     p = SensorLimitedPilot(Sees(), ["obstacle_distance", "obstacle_kind"])
     assert np.array_equal(p.act(None, {"obstacle_distance": 20.0, "obstacle_kind": 2}), [0.0, 0.0])
+    # hidden only while farther than a sensor's range
+    near = SensorLimitedPilot(Sees(), ["obstacle_distance", "obstacle_kind"],
+                              hide_when=lambda info: info["obstacle_distance"] > 300.0)
+    assert np.array_equal(near.act(None, {"obstacle_distance": 500.0, "obstacle_kind": 2}), [0.0, 0.0])
+    assert np.array_equal(near.act(None, {"obstacle_distance": 200.0, "obstacle_kind": 2}), [1.0, 2.0])
     assert dataclasses.is_dataclass(load_profiles()["veteran"])
+
+
+def test_the_range_limited_expert_flies_as_the_expert_when_its_range_covers_everything():
+    """With a range beyond any obstacle the range-limited expert's flight is the expert's, to
+    the bit (same machine, same process); with 1 m it sees obstacles only at their face."""
+    from guardian_policy.envs.canyon.evaluate_expert import evaluate
+
+    full = evaluate(1, first_seed=7, progress=False, max_steps=200)["per_episode"][0]
+    wide = evaluate(1, first_seed=7, progress=False, max_steps=200, obstacle_range=1e9)["per_episode"][0]
+    assert full == wide
+    with pytest.raises(ValueError, match="obstacle_range"):
+        evaluate(1, progress=False, obstacle_range=0.0)
 
 
 def test_network_pilot_flies_a_guardian_policy_with_its_state():

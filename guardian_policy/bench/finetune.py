@@ -9,12 +9,13 @@ privileged critic), side by side in one run:
 ==================  ==========================================================================
 figure              what is timed
 ==================  ==========================================================================
-env alone           the collector's flights stepped with the teacher's action, no policy (the
-                    slots' own cost: the env, the teacher's label, the privileged state)
-collected           TorchRL's ``Collector`` with the actor in the loop over the same slots
-                    (``ParallelEnv`` workers, or ``SerialEnv`` with ``--serial``)
+env alone           the collector's slots, labelled by the teacher, stepped with its action, no
+                    policy (the slots' own cost: the env, the label, the privileged state)
+collected           TorchRL's ``Collector`` with the actor in the loop over the recipe's slots
+                    (``ParallelEnv`` workers, or ``SerialEnv`` with ``--serial``; labelled
+                    only where the recipe's teacher term is on)
 optimized           one PPO epoch of the iteration's sequences (GAE excluded): minibatch
-                    loss in recurrent mode, teacher loss, backward, Adam step
+                    loss in recurrent mode, the recipe's guidance terms, backward, Adam step
 ==================  ==========================================================================
 
 Frames per second are wall-clock over all slots; the learner runs one torch thread.
@@ -38,7 +39,6 @@ from guardian_policy.training.finetune import (
 )
 from guardian_policy.training.finetune_config import parse_finetune_config
 from guardian_policy.training.finetune_env import TEACHER_KEY
-
 
 
 def _env_alone(env: Any, frames: int) -> float:
@@ -76,10 +76,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     cfg = parse_finetune_config([*([args.recipe] if args.recipe else []), *overrides])
     torch.set_num_threads(1)
     learner = build_learner(cfg)
-    env = build_collector_env(cfg, learner.guardian)
+    labelled = build_collector_env(cfg, learner.guardian, with_teacher=True)
     try:
         with torch.no_grad():
-            alone = _env_alone(env, cfg.collect.frames_per_batch * args.batches)
+            alone = _env_alone(labelled, cfg.collect.frames_per_batch * args.batches)
+    finally:
+        labelled.close()
+    env = build_collector_env(cfg, learner.guardian)
+    try:
         collector = Collector(env, learner.actor, frames_per_batch=cfg.collect.frames_per_batch, total_frames=-1)
         batches = iter(collector)
         with torch.no_grad():
@@ -92,8 +96,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         fill_buffer(learner.buffer, data, cfg.ppo.sequence_length)
         t0 = time.perf_counter()
         ppo_epochs(learner.loss_module, learner.actor, learner.buffer, learner.optimizer, epochs=1,
-                   max_grad_norm=cfg.ppo.max_grad_norm, train_actor=True, teacher_weight=1.0,
-                   teacher_kind=cfg.teacher.loss)
+                   max_grad_norm=cfg.ppo.max_grad_norm, train_actor=True, teacher_weight=cfg.teacher.weight,
+                   teacher_kind=cfg.teacher.loss, anchor=learner.anchor(cfg))
         optimized = data.numel() / (time.perf_counter() - t0)
         collector.shutdown()
     finally:

@@ -90,7 +90,9 @@ class SensorLimitedPilot(_Wrapped):
     ``hidden_keys`` are removed from ``info`` before the base pilot sees it, each replaced
     by ``fill(value)`` (NaN of the same shape by default; the canyon expert reads a NaN
     obstacle as "no obstacle known"). E.g. ``("obstacle_position", "obstacle_distance",
-    "obstacle_boxes")`` gives a pilot that does not see obstacles.
+    "obstacle_boxes")`` gives a pilot that does not see obstacles; with ``hide_when`` they are
+    hidden only on the steps where ``hide_when(info)`` is true (e.g. while the obstacle is
+    farther than a sensor resolves it).
     """
 
     def __init__(
@@ -98,14 +100,18 @@ class SensorLimitedPilot(_Wrapped):
         base: Pilot,
         hidden_keys: Iterable[str],
         fill: Callable[[Any], Any] | None = None,
+        hide_when: Callable[[dict], bool] | None = None,
     ) -> None:
         super().__init__(base)
         self.hidden_keys = tuple(hidden_keys)
         if not self.hidden_keys:
             raise ValueError("hidden_keys must name at least one info key to hide.")
         self.fill = fill or _nan_like
+        self.hide_when = hide_when
 
     def act(self, observation: Any, info: dict) -> np.ndarray:
+        if self.hide_when is not None and not self.hide_when(info):
+            return self.base.act(observation, info)
         seen = {k: (self.fill(v) if k in self.hidden_keys else v) for k, v in info.items()}
         return self.base.act(observation, seen)
 

@@ -88,20 +88,23 @@ USAGE = "usage: guardian-policy finetune RECIPE.yaml [--a.b=value ...] [--resume
 
 
 def flight_env(env_id: str, env_kwargs: dict[str, Any], *, first_seed: int, worker: int, workers: int,
-               start_flight: int, crash_penalty: float) -> TransformedEnv:
+               start_flight: int, crash_penalty: float, with_teacher: bool = True) -> TransformedEnv:
     """One collector slot: ``gymnasium.make(env_id)`` under :class:`TeacherFlights`, as a
     TorchRL env with the guardian's keys (:func:`~guardian_policy.envs.torchrl_env`)."""
     env = TeacherFlights(gym.make(env_id, **env_kwargs), first_seed=first_seed, worker=worker,
-                         workers=workers, start_flight=start_flight, crash_penalty=crash_penalty)
+                         workers=workers, start_flight=start_flight, crash_penalty=crash_penalty,
+                         with_teacher=with_teacher)
     return torchrl_env(env, check_carried_state=False)
 
 
 def build_collector_env(cfg: FinetuneConfig, guardian: GuardianPolicy,
-                        start_flights: list[int] | None = None) -> TransformedEnv:
+                        start_flights: list[int] | None = None, with_teacher: bool | None = None) -> TransformedEnv:
     """``collect.num_envs`` slots (``ParallelEnv`` or ``SerialEnv``) with the guardian's primer.
 
     Args:
         start_flights: the flight each slot starts with (None: slot ``w`` starts with flight ``w``).
+        with_teacher: label the frames with the expert's action (None: where the run's teacher
+            term is on, ``teacher.weight > 0``).
 
     Returns:
         a TorchRL env of batch size ``(num_envs,)``.
@@ -110,8 +113,10 @@ def build_collector_env(cfg: FinetuneConfig, guardian: GuardianPolicy,
     starts = list(range(c.num_envs)) if start_flights is None else list(start_flights)
     if len(starts) != c.num_envs:
         raise ValueError(f"start_flights must hold one flight per slot ({c.num_envs}). Got {starts}.")
+    teacher = cfg.teacher.weight > 0 if with_teacher is None else with_teacher
     makers = [functools.partial(flight_env, c.env_id, dict(c.env_kwargs), first_seed=c.first_seed, worker=w,
-                                workers=c.num_envs, start_flight=starts[w], crash_penalty=c.crash_penalty)
+                                workers=c.num_envs, start_flight=starts[w], crash_penalty=c.crash_penalty,
+                                with_teacher=teacher)
               for w in range(c.num_envs)]
     batched = (ParallelEnv(c.num_envs, makers, mp_start_method="spawn") if c.parallel
                else SerialEnv(c.num_envs, makers))
@@ -194,13 +199,20 @@ class Learner:
     reference: GuardianPolicy | None
     """The frozen starting guardian of the KL anchor (None without ``teacher.anchor_weight``)."""
 
+    def anchor(self, cfg: FinetuneConfig) -> tuple[GuardianPolicy, float, float] | None:
+        """``ppo_epochs``' ``anchor`` argument for ``cfg`` (None without an anchor)."""
+        if self.reference is None:
+            return None
+        return self.reference, cfg.teacher.anchor_weight, cfg.ppo.init_scale
+
 
 def build_learner(cfg: FinetuneConfig) -> Learner:
     """The :class:`Learner` of ``cfg``, the guardian loaded from ``cfg.init_from`` and the
     critic sized by the env's privileged state (one reset of ``collect.env_id``)."""
     guardian = actor_policy(cfg.init_from)
     actor = guardian_actor(guardian, cfg.ppo.init_scale)
-    probe = TeacherFlights(gym.make(cfg.collect.env_id, **cfg.collect.env_kwargs), first_seed=cfg.collect.first_seed)
+    probe = TeacherFlights(gym.make(cfg.collect.env_id, **cfg.collect.env_kwargs), first_seed=cfg.collect.first_seed,
+                           with_teacher=False)
     privileged_size = probe.observation_space[PRIVILEGED_KEY].shape[0]
     probe.close()
     critic = privileged_critic(privileged_size, cfg.ppo.critic_hidden)
@@ -317,9 +329,7 @@ def finetune(cfg: FinetuneConfig, *, command: str | None = None) -> dict[str, An
             t1 = time.perf_counter()
             means = ppo_epochs(loss_module, actor, buffer, optimizer, epochs=cfg.ppo.epochs,
                                max_grad_norm=cfg.ppo.max_grad_norm, train_actor=not warm,
-                               teacher_weight=weight, teacher_kind=cfg.teacher.loss,
-                               anchor=None if learner.reference is None else (
-                                   learner.reference, cfg.teacher.anchor_weight, cfg.ppo.init_scale))
+                               teacher_weight=weight, teacher_kind=cfg.teacher.loss, anchor=learner.anchor(cfg))
             t_optim = time.perf_counter() - t1
             collector.update_policy_weights_()
             iteration += 1

@@ -123,13 +123,14 @@ class TeacherConfig:
     """``nll``: the negative log-likelihood of the label under the actor (ADVISOR's imitation
     term; its gradient has PPO's scale); ``mse``: the squared error of the deterministic action
     (outweighed by PPO about 1 / sigma times over)."""
-    weight: float = 1.0
-    """Weight of the teacher loss at iteration 0 (0: pure PPO)."""
+    weight: float = 0.0
+    """Weight of the teacher loss at iteration 0 (0: none). The recipe's 0 is measured: an
+    online teacher term let the guardian drift (docs/finetune_log.md, runs A and B)."""
     decay: float = 0.98
     """Factor applied to the weight after each iteration (1: constant)."""
     min_weight: float = 0.05
     """The weight never decays below this."""
-    anchor_weight: float = 0.0
+    anchor_weight: float = 1.0
     """Weight of ``KL(pi || pi_0)``, the actor's distance from the policy it started from
     (``init_from`` with ``ppo.init_scale``), on the collected frames; constant (0: none)."""
 

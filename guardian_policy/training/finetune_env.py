@@ -10,7 +10,7 @@ entry                    shape               what
 =======================  ==================  ==================================================
 ``"teacher_action"``     (A,) float32        the privileged expert's action for this frame
                                              (the expert flies in the student's shadow, as in
-                                             DAgger relabelling)
+                                             DAgger relabelling); only ``with_teacher``
 ``"privileged_state"``   (P,) float32        ``EnvSpec.privileged_state(info)``; the env's
                                              ``"state"`` vector where the spec has none
 ``"flight"``             (1,) int64          the index ``k`` of the flight in the seed stream
@@ -54,13 +54,16 @@ class TeacherFlights(gym.Wrapper):
         worker, workers: this env's slot ``w`` and the number of slots ``W``.
         start_flight: the first flight index this env flies (``w`` for a new run).
         crash_penalty: subtracted from the reward of a crashing step (>= 0).
+        with_teacher: label every frame with the expert's action (``"teacher_action"``);
+            off, the expert is not run (it costs about 40% of a CanyonRun step).
 
     Raises:
         ValueError: no Dict observation, no expert, a bad seed or slot.
     """
 
     def __init__(self, env: gym.Env, *, first_seed: int, worker: int = 0, workers: int = 1,
-                 start_flight: int | None = None, crash_penalty: float = 0.0) -> None:
+                 start_flight: int | None = None, crash_penalty: float = 0.0,
+                 with_teacher: bool = True) -> None:
         super().__init__(env)
         space = env.observation_space
         if not isinstance(space, gym.spaces.Dict):
@@ -78,8 +81,8 @@ class TeacherFlights(gym.Wrapper):
         self.first_seed, self.workers, self.crash_penalty = first_seed, workers, float(crash_penalty)
         self._next_flight = start
         self.flight = -1
-        self.expert = make_expert(env)
-        spec = find_env_spec(getattr(env.spec, "id", None))
+        self.expert = make_expert(env) if with_teacher else None
+        self._spec = spec = find_env_spec(getattr(env.spec, "id", None))
         self._privileged = None if spec is None or spec.privileged_state is None else resolve(spec.privileged_state)
         if self._privileged is None and ENV_STATE_KEY not in space.spaces:
             raise ValueError(f"env has neither an EnvSpec.privileged_state nor a {ENV_STATE_KEY!r} entry "
@@ -87,18 +90,19 @@ class TeacherFlights(gym.Wrapper):
         size = (space.spaces[ENV_STATE_KEY].shape[0] if self._privileged is None
                 else int(np.asarray(self._privileged(env.reset(seed=first_seed)[1])).shape[0]))
         action = env.action_space
-        self.observation_space = gym.spaces.Dict({
-            **space.spaces,
-            TEACHER_KEY: gym.spaces.Box(action.low, action.high, action.shape, np.float32),
-            PRIVILEGED_KEY: gym.spaces.Box(-np.inf, np.inf, (size,), np.float32),
-            FLIGHT_KEY: gym.spaces.Box(0, np.iinfo(np.int64).max, (1,), np.int64),
-        })
+        added = {PRIVILEGED_KEY: gym.spaces.Box(-np.inf, np.inf, (size,), np.float32),
+                 FLIGHT_KEY: gym.spaces.Box(0, np.iinfo(np.int64).max, (1,), np.int64)}
+        if with_teacher:
+            added[TEACHER_KEY] = gym.spaces.Box(action.low, action.high, action.shape, np.float32)
+        self.observation_space = gym.spaces.Dict({**space.spaces, **added})
 
     def _add(self, obs: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
-        teacher = np.asarray(self.expert.act(obs, info), np.float32).reshape(self.env.action_space.shape)
         privileged = (obs[ENV_STATE_KEY] if self._privileged is None else self._privileged(info))
-        return {**obs, TEACHER_KEY: teacher, PRIVILEGED_KEY: np.asarray(privileged, np.float32),
-                FLIGHT_KEY: np.array([self.flight], np.int64)}
+        out = {**obs, PRIVILEGED_KEY: np.asarray(privileged, np.float32),
+               FLIGHT_KEY: np.array([self.flight], np.int64)}
+        if self.expert is not None:
+            out[TEACHER_KEY] = np.asarray(self.expert.act(obs, info), np.float32).reshape(self.env.action_space.shape)
+        return out
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         """Fly the next flight of this worker's stream (``seed`` is ignored: the stream decides)."""
@@ -106,11 +110,11 @@ class TeacherFlights(gym.Wrapper):
         self.flight = self._next_flight
         self._next_flight += self.workers
         world = self.first_seed + self.flight
-        spec = find_env_spec(getattr(self.env.spec, "id", None))
-        if options is None and spec is not None:
-            options = spec.options_for(world)
+        if options is None and self._spec is not None:
+            options = self._spec.options_for(world)
         obs, info = self.env.reset(seed=world, options=options)
-        self.expert.reset(seed=world)
+        if self.expert is not None:
+            self.expert.reset(seed=world)
         return self._add(obs, info), info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
