@@ -225,7 +225,8 @@ def test_noop_and_sensor_limited():
 
 def test_the_range_limited_expert_flies_as_the_expert_when_its_range_covers_everything():
     """With a range beyond any obstacle the range-limited expert's flight is the expert's, to
-    the bit (same machine, same process); with 1 m it sees obstacles only at their face."""
+    the bit (same machine, same process): the wrapper passes reset and info through untouched;
+    a range that is not a positive distance is refused."""
     from guardian_policy.envs.canyon.evaluate_expert import evaluate
 
     full = evaluate(1, first_seed=7, progress=False, max_steps=200)["per_episode"][0]

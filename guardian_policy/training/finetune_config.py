@@ -7,12 +7,12 @@ where it is declared.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.training.config import EvalConfig
+from guardian_policy.utils.checks import check_real
 from guardian_policy.utils.recipes import parse_recipe
 
 FINETUNE_SECTION = "collect"
@@ -20,11 +20,22 @@ FINETUNE_SECTION = "collect"
 checkpoint holds either)."""
 
 
-def _positive(owner: str, obj: Any, *names: str) -> None:
-    for name in names:
+TEACHER_LOSSES = ("nll", "mse")
+"""The kinds of teacher loss (:func:`~guardian_policy.training.finetune_modules.teacher_loss`)."""
+
+
+def _check_fields(prefix: str, obj: Any, *, positive: tuple[str, ...] = (), at_least: int | None = None,
+                  integers: tuple[str, ...] = (), non_negative: tuple[str, ...] = ()) -> None:
+    """``positive`` fields must be finite reals > 0, ``non_negative`` ones finite reals >= 0,
+    ``integers`` ints >= ``at_least``; errors name ``prefix + field`` and the value."""
+    for name in positive:
+        check_real(prefix + name, getattr(obj, name), 0.0, low_open=True)
+    for name in non_negative:
+        check_real(prefix + name, getattr(obj, name), 0.0)
+    for name in integers:
         value = getattr(obj, name)
-        if isinstance(value, bool) or not (isinstance(value, int | float) and value > 0 and math.isfinite(value)):
-            raise ValueError(f"{owner}.{name} must be a positive number. Got {value!r}.")
+        if isinstance(value, bool) or not (isinstance(value, int) and value >= at_least):
+            raise ValueError(f"{prefix}{name} must be an integer >= {at_least}. Got {value!r}.")
 
 
 @dataclass
@@ -53,14 +64,9 @@ class CollectConfig:
     as much as the waypoints an early one forgoes. The reported figures use the paper's reward."""
 
     def __post_init__(self) -> None:
-        for name in ("num_envs", "frames_per_batch"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"collect.{name} must be a positive integer. Got {value!r}.")
-        if isinstance(self.first_seed, bool) or not (isinstance(self.first_seed, int) and self.first_seed >= 0):
-            raise ValueError(f"collect.first_seed must be a non-negative integer. Got {self.first_seed!r}.")
-        if not (math.isfinite(self.crash_penalty) and self.crash_penalty >= 0):
-            raise ValueError(f"collect.crash_penalty must be >= 0. Got {self.crash_penalty!r}.")
+        _check_fields("collect.", self, integers=("num_envs", "frames_per_batch"), at_least=1,
+                      non_negative=("crash_penalty",))
+        _check_fields("collect.", self, integers=("first_seed",), at_least=0)
 
 
 @dataclass
@@ -100,18 +106,13 @@ class PPOConfig:
     """Width of the critic's two hidden layers."""
 
     def __post_init__(self) -> None:
-        _positive("ppo", self, "gamma", "lmbda", "clip_epsilon", "actor_lr", "critic_lr", "init_scale",
-                  "critic_coeff", "max_grad_norm")
-        for name in ("epochs", "sequence_length", "minibatch_sequences", "critic_hidden"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"ppo.{name} must be a positive integer. Got {value!r}.")
-        if not (self.gamma <= 1 and self.lmbda <= 1):
-            raise ValueError(f"ppo.gamma and ppo.lmbda must be in (0, 1]. Got {self.gamma}, {self.lmbda}.")
-        if isinstance(self.critic_warmup, bool) or not (isinstance(self.critic_warmup, int) and self.critic_warmup >= 0):
-            raise ValueError(f"ppo.critic_warmup must be a non-negative integer. Got {self.critic_warmup!r}.")
-        if not self.entropy_coeff >= 0:
-            raise ValueError(f"ppo.entropy_coeff must be >= 0. Got {self.entropy_coeff!r}.")
+        _check_fields("ppo.", self, positive=("clip_epsilon", "actor_lr", "critic_lr", "init_scale",
+                                              "critic_coeff", "max_grad_norm"),
+                      integers=("epochs", "sequence_length", "minibatch_sequences", "critic_hidden"), at_least=1,
+                      non_negative=("entropy_coeff",))
+        _check_fields("ppo.", self, integers=("critic_warmup",), at_least=0)
+        for name in ("gamma", "lmbda"):
+            check_real(f"ppo.{name}", getattr(self, name), 0.0, 1.0, low_open=True)
 
 
 @dataclass
@@ -135,13 +136,10 @@ class TeacherConfig:
     (``init_from`` with ``ppo.init_scale``), on the collected frames; constant (0: none)."""
 
     def __post_init__(self) -> None:
-        if self.loss not in ("nll", "mse"):
-            raise ValueError(f"teacher.loss must be 'nll' or 'mse'. Got {self.loss!r}.")
-        if not (math.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
-            raise ValueError(f"teacher.anchor_weight must be >= 0. Got {self.anchor_weight!r}.")
-        if not (self.weight >= 0 and 0 < self.decay <= 1 and 0 <= self.min_weight):
-            raise ValueError(f"teacher must have weight >= 0, decay in (0, 1] and min_weight >= 0. Got "
-                             f"weight={self.weight!r}, decay={self.decay!r}, min_weight={self.min_weight!r}.")
+        if self.loss not in TEACHER_LOSSES:
+            raise ValueError(f"teacher.loss must be one of {TEACHER_LOSSES}. Got {self.loss!r}.")
+        _check_fields("teacher.", self, non_negative=("weight", "min_weight", "anchor_weight"))
+        check_real("teacher.decay", self.decay, 0.0, 1.0, low_open=True)
 
     def at(self, iteration: int) -> float:
         """The weight at ``iteration`` (0-based)."""
@@ -183,10 +181,7 @@ class FinetuneConfig:
     """Delete an existing ``output_dir`` first."""
 
     def __post_init__(self) -> None:
-        for name in ("iterations", "save_every", "keep_last", "num_threads"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{name} must be a positive integer. Got {value!r}.")
+        _check_fields("", self, integers=("iterations", "save_every", "keep_last", "num_threads"), at_least=1)
         if self.resume and self.overwrite:
             raise ValueError("resume and overwrite must not both be true. Got both.")
         chunk = self.collect.num_envs * self.ppo.sequence_length

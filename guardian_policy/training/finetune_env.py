@@ -36,6 +36,7 @@ import numpy as np
 from guardian_policy.envs.spec import find_env_spec, resolve
 from guardian_policy.keys import ENV_STATE_KEY
 from guardian_policy.pilots import make_expert
+from guardian_policy.utils.checks import check_real
 
 TEACHER_KEY = "teacher_action"
 PRIVILEGED_KEY = "privileged_state"
@@ -76,9 +77,8 @@ class TeacherFlights(gym.Wrapper):
                              f"(k = {worker} mod {workers}). Got {start_flight!r}.")
         if not (isinstance(first_seed, int) and first_seed >= 0):
             raise ValueError(f"first_seed must be a non-negative integer. Got {first_seed!r}.")
-        if not (np.isfinite(crash_penalty) and crash_penalty >= 0):
-            raise ValueError(f"crash_penalty must be a non-negative number. Got {crash_penalty!r}.")
-        self.first_seed, self.workers, self.crash_penalty = first_seed, workers, float(crash_penalty)
+        self.first_seed, self.workers = first_seed, workers
+        self.crash_penalty = check_real("crash_penalty", crash_penalty, 0.0)
         self._next_flight = start
         self.flight = -1
         self.expert = make_expert(env) if with_teacher else None

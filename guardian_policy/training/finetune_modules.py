@@ -29,7 +29,9 @@ from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator, set_r
 from guardian_policy.keys import ACTION_KEY
 from guardian_policy.policies.action_heads import masked_mse
 from guardian_policy.policies.modeling_guardian import GuardianPolicy
+from guardian_policy.training.finetune_config import TEACHER_LOSSES
 from guardian_policy.training.finetune_env import PRIVILEGED_KEY, TEACHER_KEY
+from guardian_policy.utils.checks import check_real
 
 LOC_KEY = "loc"
 SCALE_KEY = "scale"
@@ -60,8 +62,7 @@ def guardian_actor(guardian: GuardianPolicy, init_scale: float) -> Probabilistic
         raise ValueError(f"the guardian must write its head output to {LOC_KEY!r} and no action "
                          f"(head_output_key={LOC_KEY!r}, action_key=None). Got head_output_key="
                          f"{guardian.head_output_key!r}, action_key={guardian.action_key!r}.")
-    if not (math.isfinite(init_scale) and init_scale > 0):
-        raise ValueError(f"init_scale must be a positive number. Got {init_scale!r}.")
+    check_real("init_scale", init_scale, 0.0, low_open=True)
     scale = TensorDictModule(
         AddStateIndependentNormalScale(guardian.config.action_dim, init_value=math.log(init_scale)),
         in_keys=[LOC_KEY], out_keys=[LOC_KEY, SCALE_KEY])
@@ -107,7 +108,6 @@ def privileged_critic(privileged_size: int, hidden: int = 256) -> ValueOperator:
     return ValueOperator(net, in_keys=[PRIVILEGED_KEY])
 
 
-TEACHER_LOSSES = ("nll", "mse")
 TEACHER_CLAMP = 0.995
 """Labels are clamped to ``+-TEACHER_CLAMP`` x the half-width before ``atanh`` (the expert's
 saturated stick, exactly +-1, has no finite pre-tanh value)."""
