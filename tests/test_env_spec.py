@@ -266,7 +266,9 @@ def test_a_users_env_flies_the_experiment(monkeypatch, tmp_path, capsys, user_mo
     assert all("final_offset" in r and r["steps"] <= 12 for r in records)  # the record's own fields
     gated = results["conditions"]["attention_gated_gaze"]
     assert 0.0 <= gated["intervention_rate"] <= 1.0
-    assert Path(out / "results.md").is_file()
+    md = (out / "results.md").read_text()
+    # an env that names no paper table gets none of the paper's rows and no canyon legend
+    assert "paper: human" not in md and "waypoint" not in md and "No paper table" in md
     # the record's reserved seeds are refused, the message naming them
     assert experiment_main([str(recipe), "--first_seed=150", f"--out={tmp_path / 'refused'}"]) == 2
     assert "overlap Corridor's expert demonstration seeds 100..199" in capsys.readouterr().err

@@ -206,6 +206,24 @@ def test_laggy_pilot_repeats_with_probability():
     assert abs(repeats - 0.8) < 0.03
 
 
+def test_a_wrapped_pilot_keeps_its_bases_eyes_and_a_base_without_gaze_has_none():
+    class Eyes(Const):
+        def gaze(self, t):
+            return GazeSample(t, 0.25, 0.75, True)
+
+    class DuckExpert:  # what make_pilot accepts from a user's EnvSpec: act and reset only
+        def reset(self, seed=None):
+            pass
+
+        def act(self, observation, info):
+            return np.zeros(2, np.float32)
+
+    assert NoisyPilot(Eyes()).gaze(1.5) == GazeSample(1.5, 0.25, 0.75, True)
+    for wrapped in (NoisyPilot(DuckExpert()), LaggyPilot(DuckExpert())):
+        sample = wrapped.gaze(2.0)
+        assert sample.t == 2.0 and not sample.valid and math.isnan(sample.x) and math.isnan(sample.y)
+
+
 def test_noop_and_sensor_limited():
     assert np.array_equal(NoopPilot(2).act(None, {}), [0, 0])
 

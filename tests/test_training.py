@@ -95,6 +95,17 @@ def test_export_writes_a_shipped_policy_folder(tiny_run: Path, tmp_path: Path) -
         export_pretrained(tiny_run, "../evil", destination=tmp_path)
 
 
+def test_the_export_command_writes_into_a_folder_of_ones_own(tiny_run: Path, tmp_path: Path) -> None:
+    from guardian_policy.training.export import main as export_main
+
+    out = export_main([str(tiny_run), "my_guardian", "--destination", str(tmp_path / "my_env")])
+    assert out == tmp_path / "my_env" / "my_guardian"
+    reloaded = GuardianPolicy.from_pretrained(out)
+    original = GuardianPolicy.from_pretrained(export_pretrained(tiny_run, "again", destination=tmp_path))
+    for (name, a), (_, b) in zip(reloaded.state_dict().items(), original.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+
+
 def kill_training_after(args: list[str], run_dir: Path, step: int, hf_cache: Path) -> None:
     """Start ``guardian-policy train ARGS --output_dir=RUN_DIR`` in a process and SIGKILL it
     once its last checkpoint is at ``step`` or later (within 60 s)."""

@@ -5,8 +5,10 @@
 beside it (every p-value with its effect size and interval), the gating controls against
 ``attention_gated_gaze``, risk per pilot profile, the ``d_f`` sweep when there is one, and
 a legend. Runs
-with field figures (ForestTarget) get the real-drone table too: max(d), max(v), success and
-collisions per condition with their p-values and the paper's field numbers beside.
+with field figures get a table of them per condition with their p-values: ForestTarget's
+max(d), max(v), success and collisions beside the paper's field numbers, a user's env's
+success and collisions (``EnvSpec.figures``). An env that names no paper table
+(``EnvSpec.paper``) gets no paper rows and a legend of its own.
 """
 
 from __future__ import annotations
@@ -29,6 +31,11 @@ def _num(v: object, fmt: str = ".3f") -> str:
     except (TypeError, ValueError):
         return _DASH
     return format(f, fmt) if math.isfinite(f) else _DASH
+
+
+def _finite(v: object) -> bool:
+    """Whether ``v`` is a number that prints (not missing, null or nan)."""
+    return _num(v) != _DASH
 
 
 def _pct(v: object) -> str:
@@ -86,10 +93,12 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
 def _condition_table(results: Mapping[str, Any]) -> list[str]:
     conds = results.get("conditions") or {}
     tests = results.get("tests") or {}
-    paper = results.get("paper") or PAPER
+    paper = _paper(results)
+    # the waypoints column only for envs with waypoints (CanyonRun's courses)
+    waypoints = any(_finite(c.get("waypoints_mean")) for c in conds.values())
     header = ["condition", "episodes", "reward (mean ± std)", "risk level [95% CI]",
-              "waypoints", "intervention rate", "guardian share", "authority kept", "lead time median (s)",
-              *_RISK_HEADER]
+              *(["waypoints"] if waypoints else []), "intervention rate", "guardian share", "authority kept",
+              "lead time median (s)", *_RISK_HEADER]
     rows = []
     for name in condition_order(conds):
         c, t = conds[name], tests.get(name, {})
@@ -100,7 +109,7 @@ def _condition_table(results: Mapping[str, Any]) -> list[str]:
             f"`{name}`", str(c.get("episodes", _DASH)),
             f"{_num(c.get('reward_mean'))} ± {_num(c.get('reward_std'))}",
             _pct(c.get("risk_level")) + _ci(c.get("risk_ci")),
-            _pct(c.get("waypoints_mean")), _pct(c.get("intervention_rate")),
+            *([_pct(c.get("waypoints_mean"))] if waypoints else []), _pct(c.get("intervention_rate")),
             _pct(c.get("guardian_share")), _num(c.get("authority_kept")), lead, *_test_cells(t),
         ])
     for label, key, p_risk in (("paper: human", "pilot_alone", None),
@@ -111,8 +120,8 @@ def _condition_table(results: Mapping[str, Any]) -> list[str]:
             continue  # the paper's numbers are another table's (the field test)
         rows.append([label, _DASH,
                      f"{_num(ref.get('reward_mean'), '.2f')} ± {_num(ref.get('reward_std'), '.2f')}",
-                     _pct(ref.get("risk_level")), _DASH, _DASH, _DASH, _DASH, _DASH, _p(p_risk),
-                     *[_DASH] * (len(_RISK_HEADER) - 1)])
+                     _pct(ref.get("risk_level")), *([_DASH] if waypoints else []), _DASH, _DASH, _DASH, _DASH,
+                     _p(p_risk), *[_DASH] * (len(_RISK_HEADER) - 1)])
     return _table(header, rows)
 
 
@@ -128,10 +137,28 @@ def _controls_table(results: Mapping[str, Any]) -> list[str]:
     return _table(["condition", "episodes", "risk level", "intervention rate", *_RISK_HEADER], rows)
 
 
-def has_field_figures(results: Mapping[str, Any]) -> bool:
-    """Whether the run's conditions hold :data:`~.summary.FIELD_FIGURES` (ForestTarget)."""
+def _paper(results: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The paper's numbers of the run: its ``"paper"`` (empty for an env that names no paper
+    table), :data:`~.summary.PAPER` for results written before runs carried one."""
+    paper = results.get("paper")
+    return PAPER if paper is None else paper
+
+
+def _is_field_paper(paper: Mapping[str, Any]) -> bool:
+    """Whether ``paper`` is the paper's real-drone table (max(d), max(v): ForestTarget)."""
+    return "max_deviation_mean" in (paper.get("pilot_alone") or {})
+
+
+def field_figures(results: Mapping[str, Any]) -> list[str]:
+    """The :data:`~.summary.FIELD_FIGURES` the run's conditions hold, in that table's order."""
     conds = results.get("conditions") or {}
-    return any(f"{n}_mean" in c or n in c for c in conds.values() for n in FIELD_FIGURES)
+    return [n for n in FIELD_FIGURES if any(f"{n}_mean" in c or n in c for c in conds.values())]
+
+
+def has_field_figures(results: Mapping[str, Any]) -> bool:
+    """Whether the run's conditions hold :data:`~.summary.FIELD_FIGURES` (ForestTarget's
+    max(d), max(v) and success; a user's env's success)."""
+    return bool(field_figures(results))
 
 
 def _mean_std_ci(c: Mapping[str, Any], name: str) -> str:
@@ -139,42 +166,65 @@ def _mean_std_ci(c: Mapping[str, Any], name: str) -> str:
             f"{_ci(c.get(name + '_ci'), '.2f')}")
 
 
+#: how the field table names each figure
+_FIELD_LABELS = {"max_deviation": "max(d) m", "max_speed": "max(v) m/s", "success_rate": "success"}
+
+
+def _field_columns(name: str) -> tuple[list[str], list[str]]:
+    """(the figure's own columns, its test columns) of the field table."""
+    label = _FIELD_LABELS.get(name, name)
+    if FIELD_FIGURES[name] == "rate":
+        return [f"{label} [95% CI]"], [f"p {label}", f"{label} diff [95% CI]"]
+    return [f"{label}: mean ± std [95% CI]"], [f"p {label}", f"Cliff's δ {label} [95% CI]"]
+
+
+def _field_cells(name: str, c: Mapping[str, Any], t: Mapping[str, Any]) -> tuple[list[str], list[str]]:
+    if FIELD_FIGURES[name] == "rate":
+        return ([_pct(c.get(name)) + _ci(c.get(f"{name}_ci"))],
+                [_p(t.get(f"p_{name}")), _eff(t, f"{name}_difference", "+.1%")])
+    return [_mean_std_ci(c, name)], [_p(t.get(f"p_{name}")), _eff(t, f"{name}_cliffs_delta", "+.2f")]
+
+
+def _field_paper_cells(name: str, ref: Mapping[str, Any], paper: Mapping[str, Any],
+                       with_p: bool) -> tuple[list[str], list[str]]:
+    if FIELD_FIGURES[name] == "rate" or f"{name}_mean" not in ref:
+        return [_DASH], [_DASH, _DASH]
+    return ([f"{_num(ref.get(f'{name}_mean'), '.2f')} ± {_num(ref.get(f'{name}_std'), '.2f')}"],
+            [_p(paper.get(f"p_{name}")) if with_p else _DASH, _DASH])
+
+
 def _field_table(results: Mapping[str, Any]) -> list[str]:
+    """Per condition: the env's field figures, collisions and intervention rate, each figure's
+    test against ``pilot_alone``; the paper's field rows where the run has them."""
     conds = results.get("conditions") or {}
     tests = results.get("tests") or {}
-    paper = results.get("paper") or {}
-    header = ["condition", "episodes", "max(d) m: mean ± std [95% CI]", "max(v) m/s: mean ± std [95% CI]",
-              "success [95% CI]", "collisions [95% CI]", "intervention rate", "p max(d)",
-              "Cliff's δ max(d) [95% CI]", "p max(v)", "Cliff's δ max(v) [95% CI]", "p success",
-              "success diff [95% CI]", "p collisions", "risk diff [95% CI]"]
+    paper = _paper(results)
+    figures = field_figures(results)
+    own = [h for n in figures for h in _field_columns(n)[0]]
+    tested = [h for n in figures for h in _field_columns(n)[1]]
+    header = ["condition", "episodes", *own, "collisions [95% CI]", "intervention rate", *tested,
+              "p collisions", "risk diff [95% CI]"]
     rows = []
     for name in condition_order(conds):
         c, t = conds[name], tests.get(name, {})
-        rows.append([
-            f"`{name}`", str(c.get("episodes", _DASH)), _mean_std_ci(c, "max_deviation"),
-            _mean_std_ci(c, "max_speed"), _pct(c.get("success_rate")) + _ci(c.get("success_rate_ci")),
-            _pct(c.get("risk_level")) + _ci(c.get("risk_ci")), _pct(c.get("intervention_rate")),
-            _p(t.get("p_max_deviation")), _eff(t, "max_deviation_cliffs_delta", "+.2f"),
-            _p(t.get("p_max_speed")), _eff(t, "max_speed_cliffs_delta", "+.2f"),
-            _p(t.get("p_success_rate")), _eff(t, "success_rate_difference", "+.1%"),
-            _p(t.get("p_risk")), _eff(t, "risk_difference", "+.1%"),
-        ])
+        cells = [_field_cells(n, c, t) for n in figures]
+        rows.append([f"`{name}`", str(c.get("episodes", _DASH)), *[x for a, _ in cells for x in a],
+                     _pct(c.get("risk_level")) + _ci(c.get("risk_ci")), _pct(c.get("intervention_rate")),
+                     *[x for _, b in cells for x in b], _p(t.get("p_risk")), _eff(t, "risk_difference", "+.1%")])
     for label, key, with_p in (("paper: human", "pilot_alone", False),
                                ("paper: with guardian", "attention_gated_gaze", True)):
         ref = paper.get(key) or {}
-        if "max_deviation_mean" not in ref:
+        if not _is_field_paper(paper) or not ref:
             continue
-        rows.append([label, "48", f"{_num(ref.get('max_deviation_mean'), '.2f')} ± "
-                     f"{_num(ref.get('max_deviation_std'), '.2f')}",
-                     f"{_num(ref.get('max_speed_mean'), '.2f')} ± {_num(ref.get('max_speed_std'), '.2f')}",
-                     _DASH, _DASH, _DASH, _p(paper.get("p_max_deviation")) if with_p else _DASH, _DASH,
-                     _p(paper.get("p_max_speed")) if with_p else _DASH, _DASH, _DASH, _DASH, _DASH, _DASH])
+        cells = [_field_paper_cells(n, ref, paper, with_p) for n in figures]
+        rows.append([label, "48", *[x for a, _ in cells for x in a], _DASH, _DASH,
+                     *[x for _, b in cells for x in b], _DASH, _DASH])
     return _table(header, rows)
 
 
-def _field_cell(e: Mapping[str, Any]) -> str:
-    return (f"{_num(e.get('max_deviation_mean'), '.2f')} / {_num(e.get('max_speed_mean'), '.2f')}"
-            f" / {_pct(e.get('success_rate'))}")
+def _field_cell(e: Mapping[str, Any], figures: Sequence[str] = tuple(FIELD_FIGURES)) -> str:
+    return " / ".join(_pct(e.get(n)) if FIELD_FIGURES[n] == "rate" else _num(e.get(f"{n}_mean"), ".2f")
+                      for n in figures)
 
 
 def _risk_cell(e: Mapping[str, Any]) -> str:
@@ -204,6 +254,20 @@ def _sweep_table(sweep: Sequence[Mapping[str, Any]]) -> list[str]:
                    "intervention rate", "reward mean"], rows)
 
 
+_AUTHORITY_TERMS = """\
+- **intervention rate**: fraction of control steps on which the guardian holds the
+  majority of the authority (for the hard switch: I = 1), steps-weighted over flights.
+- **guardian share**: steps-weighted mean of the guardian's share of the applied control,
+  ``I Q_G / (Q_h + I Q_G)`` (a linear blend holds ``alpha`` at every step).
+- **authority kept**: steps-weighted mean |u − u_R| per action component, the distance
+  between applied and pilot control; lower = more pilot authority.
+- **lead time median**: over the flights where the pilot alone crashed at t_c, the median
+  of t_c minus the latest intervention onset at or before t_c in the same flight
+  (profile, seed) of this condition; "missed" counts crashes with no onset before them.
+"""
+"""The legend's terms of who flies, shared by every env's legend."""
+
+
 _LEGEND = """\
 - **episodes**: flights of the condition (profiles x seeds; the guardian alone flies each
   seed once, profile `-`).
@@ -214,15 +278,7 @@ _LEGEND = """\
   this is the paper's failure rate within the same flying distance. Bracket: percentile
   bootstrap 95% interval.
 - **waypoints**: mean fraction of the course's waypoints caught.
-- **intervention rate**: fraction of control steps on which the guardian holds the
-  majority of the authority (for the hard switch: I = 1), steps-weighted over flights.
-- **guardian share**: steps-weighted mean of the guardian's share of the applied control,
-  ``I Q_G / (Q_h + I Q_G)`` (a linear blend holds ``alpha`` at every step).
-- **authority kept**: steps-weighted mean |u − u_R| per action component, the distance
-  between applied and pilot control; lower = more pilot authority.
-- **lead time median**: over the flights where the pilot alone crashed at t_c, the median
-  of t_c minus the latest intervention onset at or before t_c in the same flight
-  (profile, seed) of this condition; "missed" counts crashes with no onset before them.
+""" + _AUTHORITY_TERMS + """\
 - **p_risk**: two-sided Fisher exact test of the crash counts against `pilot_alone`.
   **risk diff**: the condition's crash rate minus the baseline's (percentage points);
   **relative risk**: their ratio.
@@ -241,6 +297,25 @@ _LEGEND = """\
   centers are farther apart than d_f (stale gaze holds the last decision).
 - **paper rows**: Yin et al., simulation table (6 people x 10 rounds); the human std 0.38
   and the with-guardian std 0.47 are the table's two std columns.
+"""
+
+
+_ENV_LEGEND = """\
+- **episodes**: flights of the condition (profiles x seeds; the guardian alone flies each
+  seed once, profile `-`). Every condition flies the same seeds with the same pilot noise
+  (paired flights).
+- **reward**: mean ± std (ddof = 1) of the env's episode reward.
+- **risk level** / **collisions**: fraction of flights that ended in a crash (the env's
+  ``info["crash"]``); **success**: fraction of flights the env reports successful
+  (``info["success"]``). Brackets: percentile bootstrap 95% intervals.
+""" + _AUTHORITY_TERMS + """\
+- **p_risk**, **p collisions**, **p success**: two-sided Fisher exact tests of the counts
+  against `pilot_alone`, with the difference of the rates (percentage points); **relative
+  risk**: the ratio of the crash rates. **p_reward**: two-sided Mann-Whitney U with
+  Cliff's δ and the Hodges-Lehmann shift. Effect intervals: percentile bootstrap over
+  seeds (a resampled seed brings every flight of it in both conditions), Moses' interval
+  for the HL shift.
+- No paper table: the env names none (``EnvSpec.paper``).
 """
 
 
@@ -335,27 +410,33 @@ def markdown_report(results: Mapping[str, Any]) -> str:
     boot = results.get("bootstrap") or {}
     if boot:
         lines += [f"Bootstrap: {boot.get('n_boot')} resamples, seed {boot.get('seed')}.", ""]
-    field = has_field_figures(results)
-    if field:
-        lines += ["## The paper's real-drone table: max(d), max(v), success, collisions", "",
-                  *_field_table(results), ""]
+    figures = field_figures(results)
+    field_paper = _is_field_paper(_paper(results))
+    labels = ", ".join([*(_FIELD_LABELS.get(n, n) for n in figures), "collisions"])
+    if figures:
+        lines += [f"## The paper's real-drone table: {labels}" if field_paper else f"## Per condition: {labels}",
+                  "", *_field_table(results), ""]
     lines += ["## Conditions", "", *_condition_table(results), ""]
     if results.get("tests_vs_gaze"):
         lines += [f"## Controls against `{GAZE_BASELINE}`", "", *_controls_table(results), ""]
     if results.get("profiles"):
         lines += ["## Risk level per pilot profile", "", *_profile_table(results), ""]
-        if field:
-            lines += ["## max(d), max(v) and success per pilot profile", "", *_profile_table(results, _field_cell, "profile: max(d) m / max(v) m/s / success"), ""]
+        if figures:
+            names = [_FIELD_LABELS.get(n, n) for n in figures]
+            lines += [f"## {', '.join(names)} per pilot profile", "",
+                      *_profile_table(results, lambda e: _field_cell(e, figures),
+                                      "profile: " + " / ".join(names)), ""]
     paper = results.get("paper_protocol") or {}
     if paper.get("conditions"):
         lines += [f"## The paper's protocol: the first {paper.get('rounds')} rounds of each profile", "",
-                  *(_field_table({**paper, "paper": results.get("paper")}) if field else
-                    _condition_table({**paper, "paper": results.get("paper")})), ""]
+                  *(_field_table({**paper, "paper": _paper(results)}) if figures else
+                    _condition_table({**paper, "paper": _paper(results)})), ""]
     if results.get("sweep"):
         lines += ["## Threshold sweep (d_f)", "", *_sweep_table(results["sweep"]), ""]
     if isinstance(results.get("tuning"), Mapping) and results["tuning"].get("grids"):
         lines += ["## Thresholds chosen on the tuning seeds", "", *_tuning_table(results["tuning"]), ""]
     if results.get("attention_analysis"):
         lines += ["## Attention analysis: CfC against LSTM", "", *_analysis_table(results["attention_analysis"]), ""]
-    lines += ["## Legend", "", _FIELD_LEGEND if field else _LEGEND]
+    legend = _FIELD_LEGEND if field_paper else _LEGEND if _paper(results) else _ENV_LEGEND
+    lines += ["## Legend", "", legend]
     return "\n".join(lines).rstrip("\n") + "\n"

@@ -25,13 +25,18 @@ class _Wrapped(Pilot):
             raise TypeError(f"base must be a pilot with act(observation, info). Got {type(base).__name__}.")
         self.base = base
         self.rng = np.random.default_rng()
+        # a user's expert may be any object with act and reset (make_pilot accepts it): one
+        # without gaze models no eyes
+        self._base_gaze = getattr(base, "gaze", None)
 
     def reset(self, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(seed)
         self.base.reset(None if seed is None else seed + 1)
 
     def gaze(self, t: float) -> GazeSample:
-        return self.base.gaze(t)
+        if self._base_gaze is None:
+            return GazeSample(float(t), math.nan, math.nan, False)
+        return self._base_gaze(t)
 
 
 class NoisyPilot(_Wrapped):

@@ -2,7 +2,8 @@
 
     python -m guardian_policy.training.export runs/canyon_cfc canyon_cfc
 
-writes ``guardian_policy/pretrained/<name>/`` with ``config.json`` and ``model.safetensors``
+writes ``guardian_policy/pretrained/<name>/`` (``--destination DIR``: ``DIR/<name>/``) with
+``config.json`` and ``model.safetensors``
 (``GuardianPolicy.from_pretrained(name)`` loads them) and ``training_summary.json``: the
 command, the dataset fingerprint, steps, wall time on this machine and the closed-loop
 metrics of the exported checkpoint. The checkpoint must load first (typed config, weights
@@ -114,7 +115,8 @@ def export_pretrained(
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """CLI: ``python -m guardian_policy.training.export RUN_DIR NAME [--which last] [--test-json F]``."""
+    """CLI: ``python -m guardian_policy.training.export RUN_DIR NAME [--which last] [--test-json F]
+    [--destination DIR]``."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run_dir")
     ap.add_argument("name")
@@ -122,11 +124,14 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("--test-json", default=None,
                     help="held-out evaluation to store as test_closed_loop (the --json of "
                          "python -m guardian_policy.training.evaluation)")
+    ap.add_argument("--destination", default=None, metavar="DIR",
+                    help="parent folder of the exported policy (default: the package's pretrained/; "
+                         "a user's env ships its policies beside its own code)")
     args = ap.parse_args(argv)
     extra = None
     if args.test_json:
         extra = {"test_closed_loop": read_json(args.test_json)}
-    out = export_pretrained(args.run_dir, args.name, which=args.which, extra=extra)
+    out = export_pretrained(args.run_dir, args.name, which=args.which, extra=extra, destination=args.destination)
     print(out)
     return out
 
