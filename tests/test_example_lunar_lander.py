@@ -10,6 +10,7 @@ statistics, the EnvSpec registration, and that the example imports only public n
 from __future__ import annotations
 
 import ast
+import json
 import math
 import sys
 from pathlib import Path
@@ -30,6 +31,7 @@ if str(EXAMPLE) not in sys.path:
 
 import lunar_lander_pad as lander  # noqa: E402
 from lander_expert import PadExpert  # noqa: E402
+import fly_pilots as lander_pilots  # noqa: E402
 from lander_raster import PAD  # noqa: E402
 
 
@@ -156,7 +158,7 @@ def _step_statistics(name: str, **kwargs) -> tuple[int, int]:
         while not done:
             fresh = reference.act(obs, info)
             action = pilot.act(obs, info)
-            if name == "noisy":
+            if name in ("noisy", "peer_noisy"):
                 trials, events = trials + 1, events + (not np.array_equal(action, fresh))
             elif last is not None and not np.array_equal(fresh, last):
                 trials, events = trials + 1, events + np.array_equal(action, last)
@@ -167,8 +169,11 @@ def _step_statistics(name: str, **kwargs) -> tuple[int, int]:
 
 
 @pytest.mark.parametrize(("name", "kwargs", "p"), [("noisy", {"eps": 0.3}, 0.3),
-                                                    ("laggy", {"p_repeat": 0.85}, 0.85)])
+                                                    ("laggy", {"p_repeat": 0.85}, 0.85),
+                                                    ("peer_noisy", {}, 0.3), ("peer_laggy", {}, 0.85)])
 def test_the_classic_pilots_per_step_statistics(name, kwargs, p):
+    """The package's pilots with the peers' parameters, and the names the example registers
+    for them (the experiment's profiles), corrupt the expert at the peers' rates."""
     events, n = _step_statistics(name, **kwargs)
     # binomial: within 4 standard deviations (a false alarm about once in 16,000 runs)
     assert abs(events - n * p) <= 4 * math.sqrt(n * p * (1 - p)), (events, n, p)
@@ -257,6 +262,7 @@ def test_the_example_imports_only_the_public_api():
 
 RECIPES = EXAMPLE / "recipes"
 SHIPPED_GUARDIAN = EXAMPLE / "guardian_lander_cfc"
+SHIPPED_PILOT_MODEL = EXAMPLE / "lander_pilot_intermediate"
 
 
 def _reserved(use: str) -> range:
@@ -264,31 +270,77 @@ def _reserved(use: str) -> range:
     return range(first, last + 1)
 
 
+def _seeds_in(seeds: range, use: str) -> bool:
+    reserved = _reserved(use)
+    return seeds.start in reserved and seeds.stop - 1 in reserved
+
+
 def test_the_guardian_recipes_parse_and_use_the_envspecs_seeds():
     from guardian_policy.recording.record import parse_config as parse_record
-    from guardian_policy.training.config import parse_config as parse_train
+    from guardian_policy.training.dagger import parse_config as parse_dagger
+    from guardian_policy.training.dagger import plan
 
     rec = parse_record([str(RECIPES / "record_lander_expert.yaml")])
     assert rec.env.id == f"lunar_lander_pad:{lander.ENV_ID}" and rec.pilot.name == "expert"
     assert rec.env.image_key == lander.SPEC.image_key and rec.env.fps == 50
-    seeds = range(rec.seed, rec.seed + rec.episodes)
-    demo = _reserved("expert demonstration")
-    assert seeds.start in demo and seeds.stop - 1 in demo, seeds
+    assert _seeds_in(range(rec.seed, rec.seed + rec.episodes), "expert demonstration")
     assert rec.dataset.root.startswith("data_local/")
 
-    train = parse_train([str(RECIPES / "guardian_lander_cfc.yaml")])
+    dagger = parse_dagger([str(RECIPES / "dagger_lander.yaml")])
+    train = dagger.train
     assert train.data.root == rec.dataset.root and train.data.image_name == rec.env.image_key
     assert tuple(train.policy.image_shape) == lander.IMAGE_SHAPE and train.policy.action_dim == 2
-    assert train.output_dir.startswith(("runs/", "outputs/"))
-    # the trainer's eval refuses seeds >= 10000, so closed-loop validation runs in
-    # fly_guardian.py on the EnvSpec's validation seeds; the recipe flies none
-    assert train.eval.episodes == 0
-    validation = _reserved("validation")
-    assert validation == range(21000, 21200)
+    # each round's checkpoint is picked by flying the EnvSpec's validation seeds
+    assert train.eval.metric == "success_rate" and train.eval.episodes > 0
+    assert _seeds_in(range(train.eval.first_seed, train.eval.first_seed + train.eval.episodes), "validation")
+    rounds = plan(dagger)
+    assert len(rounds) == dagger.rounds + 1
+    for r in rounds[1:]:
+        seeds = range(r.record.seed, r.record.seed + r.record.episodes)
+        assert _seeds_in(seeds, "DAgger"), (r.round, seeds)
+        # the learner flies whole episodes and the expert labels every frame
+        assert r.record.augment.mode == "policy" and r.record.augment.start_probability == 1.0
+        assert r.record.augment.min_steps >= lander.MAX_STEPS and r.record.pilot.name == "expert"
 
 
-@pytest.mark.skipif(not (SHIPPED_GUARDIAN / "model.safetensors").is_file(), reason="no guardian shipped")
-def test_the_shipped_guardian_loads_and_flies_a_stretch():
+def test_the_pilot_model_and_experiment_recipes_use_the_envspecs_seeds():
+    from guardian_policy.experiment.config import ExperimentConfig
+    from guardian_policy.recording.record import parse_config as parse_record
+    from guardian_policy.training.config import parse_config as parse_train
+    from guardian_policy.utils.recipes import parse_recipe
+
+    rec = parse_record([str(RECIPES / "record_lander_pilot.yaml")])
+    assert rec.pilot.name == "profile" and rec.pilot.profile in lander_pilots.profile_names()
+    assert _seeds_in(range(rec.seed, rec.seed + rec.episodes), "pilot demonstration")
+    assert not rec.augment.enabled  # f_R imitates the pilot as it flies
+    f_r = parse_train([str(RECIPES / "pilot_imitation_lander.yaml")])
+    assert f_r.data.root == rec.dataset.root and tuple(f_r.policy.image_shape) == lander.IMAGE_SHAPE
+
+    exp = parse_recipe(ExperimentConfig, [str(RECIPES / "experiment_lunar.yaml")])
+    assert exp.env_id == f"lunar_lander_pad:{lander.ENV_ID}"
+    assert set(lander.PEER_PILOTS) <= set(exp.profiles)
+    # the peers' protocol: 3 x 100 episodes on seeds no recording, validation or tuning uses
+    assert exp.seeds == list(range(300))
+    assert exp.guardian == str(SHIPPED_GUARDIAN.relative_to(EXAMPLE.parents[1]))
+    assert exp.pilot_model == str(SHIPPED_PILOT_MODEL.relative_to(EXAMPLE.parents[1]))
+    # the recipe holds the values its tuning table chose (results.md prints the table as
+    # their source), each a value its grid flew, inside the grid
+    table = json.loads((EXAMPLE.parents[1] / exp.tuning_table).read_text())
+    chosen, g = table["chosen"], exp.gating
+    assert (g.d_f, g.d_f_saliency, g.blend_alpha) == (chosen["d_f"], chosen["d_f_saliency"], chosen["blend_alpha"])
+    assert g.random_mean_duration_s == pytest.approx(chosen["random_mean_duration_s"], abs=5e-5)
+    assert g.random_rate == pytest.approx(chosen["random_rate"], abs=5e-5)
+    for grid in table["grids"].values():
+        values = [row["value"] for row in grid["rows"]]
+        assert values == getattr(exp.tuning, grid["parameter"]), grid["parameter"]
+        assert grid["chosen"] in values[1:-1], grid
+    assert table["seeds"] == list(range(exp.tuning.first_seed, exp.tuning.first_seed + exp.tuning.rounds))
+
+
+def test_the_shipped_guardian_lands_the_first_held_out_seeds():
+    """Closed loop, compared statistically (a flight is chaotic across CPUs): the shipped
+    guardian landed 99 % of seeds 0..299 alone (README); at that rate 8 or more of 10 land
+    with probability 1 - 1e-4."""
     import torch
 
     from guardian_policy.pilots import NetworkPilot
@@ -298,16 +350,32 @@ def test_the_shipped_guardian_loads_and_flies_a_stretch():
     policy = GuardianPolicy.from_pretrained(str(SHIPPED_GUARDIAN), write_saliency=False).eval()
     assert tuple(policy.config.image_shape) == lander.IMAGE_SHAPE
     assert (SHIPPED_GUARDIAN / "model.safetensors").stat().st_size < 2_000_000
-    pilot = NetworkPilot(policy, observation_key=lander.SPEC.image_key, dt=1.0 / policy.config.fps)
+    pilot = NetworkPilot(policy, dt=1.0 / policy.config.fps)
     env = gym.make(lander.ENV_ID)
-    obs, info = env.reset(seed=0)
-    pilot.reset(0)
     with torch.no_grad():
-        for _ in range(50):
-            action = np.asarray(pilot.act(obs, info))
-            assert action.shape == (2,) and np.all(np.isfinite(action))
-            assert np.all(np.abs(action) <= 1.0)
-            obs, _, terminated, truncated, info = env.step(action.astype(np.float32))
-            if terminated or truncated:
-                break
+        outcomes = [_fly(env, pilot, seed) for seed in range(10)]
     env.close()
+    assert sum(info["success"] for info in outcomes) >= 8, [next(k for k in lander.OUTCOMES if i[k]) for i in outcomes]
+
+
+def test_the_experiment_flies_the_shipped_guardian_and_pilot_model_from_outside_the_package(tmp_path, monkeypatch):
+    """``guardian-policy experiment`` on the example's recipe at test size: the peers' laggy
+    pilot, f_R's saliency gating and the blend, every record carrying the env's own fields."""
+    from guardian_policy.experiment.run import main as experiment_main
+
+    monkeypatch.setenv("GUARDIAN_POLICY_ENV_MODULES", "lunar_lander_pad")
+    monkeypatch.chdir(EXAMPLE.parents[1])  # the recipe's policy folders are relative to the repository
+    out = tmp_path / "run"
+    assert experiment_main([str(RECIPES / "experiment_lunar.yaml"), f"--out={out}", "--rounds=2",
+                            "--paper_rounds=2", "--profiles=[peer_laggy]", "--sweep.d_f=[]",
+                            "--conditions=[pilot_alone,attention_gated_saliency,linear_blend]",
+                            "--workers=1", "--progress=false", "--plots=false"]) == 0
+    records = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert sorted((r["condition"], r["seed"]) for r in records) == sorted(
+        (c, s) for c in ("pilot_alone", "attention_gated_saliency", "linear_blend") for s in (0, 1))
+    assert all({"success", "floating", "pad_chunk"} <= set(r) and r["profile"] == "peer_laggy" for r in records)
+    results = json.loads((out / "results.json").read_text())
+    assert results["paper"] == {} and 0.0 <= results["conditions"]["linear_blend"]["success_rate"] <= 1.0
+    assert results["conditions"]["pilot_alone"]["intervention_rate"] == 0.0
+
+

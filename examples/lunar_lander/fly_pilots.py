@@ -36,8 +36,9 @@ from guardian_policy.pilots import load_profiles, make_pilot, reset_pilot  # noq
 
 OUTCOMES = lunar_lander_pad.OUTCOMES
 SCRIPTED = ("expert", "noisy", "laggy")
-#: the peers' pilots, as Yoneda et al. (2023) define them; make_pilot keyword arguments
-PILOT_KWARGS: dict[str, dict[str, float]] = {"noisy": {"eps": 0.3}, "laggy": {"p_repeat": 0.85}}
+#: the peers' pilots, as Yoneda et al. (2023) define them (lunar_lander_pad.PEER_PILOTS):
+#: make_pilot keyword arguments of the package's noisy and laggy pilots
+PILOT_KWARGS: dict[str, dict[str, float]] = {base: kw for base, kw in lunar_lander_pad.PEER_PILOTS.values()}
 #: Yoneda et al. (2023), pilots alone, % over 3 x 100 episodes: (success, crash); their
 #: expert is a SAC policy with the pad's position, ours a scripted controller
 PEERS: dict[str, tuple[float, float]] = {"expert": (77.7, 12.3), "noisy": (20.7, 28.3), "laggy": (21.3, 76.7)}

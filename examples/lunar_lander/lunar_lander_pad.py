@@ -9,10 +9,14 @@ has to see it. Importing this module registers::
     gymnasium id   lunar_lander_example/LunarLanderPad-v0   (LunarLanderPadEnv)
     EnvSpec        the same id: image "image", actions ("main", "lateral"), PadExpert,
                    gaze targets waypoint / path / threat, 50 Hz, the record's fields
-                   (success, floating, pad chunk), reserved seeds
+                   (success, floating, pad chunk), the experiment's success rate,
+                   reserved seeds
+    pilots         peer_noisy, peer_laggy: the peers' noisy and laggy pilots
+                   (:data:`PEER_PILOTS`) around PadExpert
 
 The module lives outside the package and uses only its public API (``guardian_policy.envs``'s
-``EnvSpec`` and ``register_env``); put its folder on ``sys.path`` (a script beside it has
+``EnvSpec`` and ``register_env``, ``guardian_policy.pilots``' ``make_pilot`` and
+``register_pilot``); put its folder on ``sys.path`` (a script beside it has
 it) and import ``lunar_lander_pad``, or name the env in a recipe as
 ``lunar_lander_pad:lunar_lander_example/LunarLanderPad-v0`` with
 ``GUARDIAN_POLICY_ENV_MODULES=lunar_lander_pad``.
@@ -32,6 +36,7 @@ from lander_expert import PadExpert
 from lander_raster import BODY, LEG, LanderRaster
 
 from guardian_policy.envs import EnvSpec, register_env
+from guardian_policy.pilots import make_pilot, register_pilot
 
 ENV_ID = "lunar_lander_example/LunarLanderPad-v0"
 
@@ -375,12 +380,31 @@ def episode_fields(info: dict[str, Any]) -> dict[str, Any]:
             "pad_chunk": int(info["pad_chunk"])}
 
 
+#: the peers' pilots (Yoneda et al. 2023): registered pilot name -> (the package's pilot,
+#: its keyword arguments). Noisy: a uniform random action with probability 0.3 each step;
+#: laggy: the previous action again with probability 0.85 (the package's default is Reddy et
+#: al.'s 0.8).
+PEER_PILOTS: dict[str, tuple[str, dict[str, float]]] = {
+    "peer_noisy": ("noisy", {"eps": 0.3}),
+    "peer_laggy": ("laggy", {"p_repeat": 0.85}),
+}
+
+
+def _peer_factory(base: str, kwargs: dict[str, float]):
+    return lambda env, **kw: make_pilot(base, env, **{**kwargs, **kw})
+
+
+for _name, (_base, _kwargs) in PEER_PILOTS.items():
+    register_pilot(_name, _peer_factory(_base, _kwargs), overwrite=True)
+
 if ENV_ID not in gym.registry:
     gym.register(ENV_ID, entry_point=LunarLanderPadEnv)
 SPEC = register_env(EnvSpec(
     env_id=ENV_ID, name="LunarLanderPad", image_key="image", action_names=("main", "lateral"),
     expert=PadExpert, gaze_targets=GAZE_KEYS, default_control_rate=float(FPS), record_fields=episode_fields,
+    figures=("success_rate",),
     task="Land the lander on the pad between the flags.",
     reserved_seeds=((10000, 10999, "expert tuning"), (20000, 20999, "expert demonstration"),
-                    (21000, 21199, "validation")),
+                    (21000, 21199, "validation"), (22000, 22999, "DAgger"),
+                    (23000, 23999, "pilot demonstration")),
 ))
