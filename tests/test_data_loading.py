@@ -4,6 +4,7 @@ with messages that name them."""
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -45,6 +46,23 @@ def root(tmp_path_factory):
 @pytest.fixture(scope="module")
 def frames(root):
     return load_frames(root, ToyConfig, image_name="camera")
+
+
+def test_the_image_name_defaults_to_the_datasets_one_image(root, frames):
+    """Without an image_name the loader reads the dataset's one image, the env observation it
+    was recorded from (the toy env's "camera", the shipped canyon dataset's "raycast")."""
+    from guardian_policy.data.features import dataset_image_name
+
+    found = load_frames(root, ToyConfig)
+    assert found.image_name == frames.image_name == "camera"
+    assert found.observation_feature == frames.observation_feature
+    for key, column in frames.columns.items():
+        assert np.array_equal(found.columns[key], column), key
+    assert SequenceDataset(SMALL, 16).frames.image_name == "raycast"
+    for features, got in (({"action": {}}, "none"), ({"observation.images.a": {}, "observation.images.b": {}},
+                                                    "['a', 'b']")):
+        with pytest.raises(ValueError, match=rf"image_name must name the image.*my/data.*Got {re.escape(got)}"):
+            dataset_image_name(features, "my/data")
 
 
 @pytest.mark.parametrize("seq_len,stride", [(8, None), (8, 3), (40, None), (1, None)])
@@ -133,7 +151,7 @@ def test_feature_mismatch_lists_every_problem(root):
         match=r"missing: complementary_info.raycast_float or observation.raycast or "
         r"observation.images.raycast",
     ):
-        load_frames(root, ToyConfig)  # default image name "raycast"
+        load_frames(root, ToyConfig, image_name="raycast")  # an image the dataset lacks
     with pytest.raises(FeatureMismatchError, match="missing: action"):
         check_features({"x": {"dtype": "float32", "shape": [1]}}, {"action": (("float32",), (2,))})
 

@@ -98,7 +98,8 @@ def _description(root: Path, info: dict, rec: dict, command: str | None, title: 
     fps = info["fps"]
     frames = info["total_frames"]
     crashes = sum(bool(e.get("crash")) for e in episodes)
-    image_key = rec.get("config", {}).get("env", {}).get("image_key", "raycast")
+    image_key = (rec.get("config", {}).get("env", {}).get("image_key")
+                 or F.dataset_image_name(info["features"], f"dataset {root}"))
     made = (["```bash", command, "```"] if command else
             ["Recorded by `guardian-policy record` with the config in "
              "`meta/guardian_recording.json`."])

@@ -90,6 +90,22 @@ def image_feature_key(name: str) -> str:
     return f"observation.images.{name}"
 
 
+def dataset_image_name(features: Mapping[str, Any], where: str = "the dataset") -> str:
+    """The name of the one image a dataset holds (``observation.images.<name>``), the env
+    observation it was recorded from: CanyonRun ``"raycast"``, ForestTarget ``"image"``.
+
+    Raises:
+        ValueError: the dataset holds no image or several; the message names them and
+            says to choose one with ``image_name``.
+    """
+    prefix = image_feature_key("")
+    names = sorted(k[len(prefix):] for k in features if k.startswith(prefix))
+    if len(names) != 1:
+        raise ValueError(f"image_name must name the image to read when {where} does not hold exactly one "
+                         f"({prefix}<name>). Got {names or 'none'}.")
+    return names[0]
+
+
 def float_feature_key(name: str, *, legacy: bool = False) -> str:
     """Lossless float copy of the env observation ``name``: ``complementary_info.<name>_float``
     (``observation.<name>`` with ``legacy``)."""

@@ -167,7 +167,7 @@ def open_dataset(root: str | Path, *, repo_id: str | None = None, **kwargs: Any)
 def required_features(
     config: Any = None,
     *,
-    image_name: str = "raycast",
+    image_name: str,
     image_shape: Sequence[int] | None = None,
     action_dim: int | None = None,
 ) -> dict:
@@ -208,18 +208,27 @@ class Frames:
     columns: dict[str, np.ndarray]
     episodes: dict[int, tuple[int, int]]
     observation_feature: str
+    image_name: str
+    """The env observation the images were recorded from (``observation.images.<name>``)."""
 
 
 def load_frames(
-    source: Any, config: Any = None, *, image_name: str = "raycast", prefer_float: bool = True
+    source: Any, config: Any = None, *, image_name: str | None = None, prefer_float: bool = True
 ) -> Frames:
     """Read the columns training needs from a dataset root or ``LeRobotDataset``.
+
+    Args:
+        image_name: the image to read (see :func:`required_features`); None: the dataset's
+            one image (:func:`~guardian_policy.data.features.dataset_image_name`).
 
     Raises:
         DatasetFileError: a file is missing or truncated.
         FeatureMismatchError: listing the features that are missing or mismatched.
+        ValueError: ``image_name`` is None and the dataset holds no image or several.
     """
     ds = open_dataset(source) if isinstance(source, str | Path) else source
+    if image_name is None:
+        image_name = F.dataset_image_name(ds.meta.features, f"dataset {ds.root}")
     req = required_features(config, image_name=image_name)
     chosen = F.check_features(ds.meta.features, req, where=f"dataset {ds.root}")
     obs_key = chosen[next(iter(req))]
@@ -244,7 +253,7 @@ def load_frames(
     change = np.flatnonzero(np.diff(ep)) + 1
     starts, ends = np.r_[0, change], np.r_[change, len(ep)]
     episodes = {int(ep[s]): (int(s), int(e)) for s, e in zip(starts, ends, strict=True)}
-    return Frames(str(ds.root), int(ds.fps), cols, episodes, obs_key)
+    return Frames(str(ds.root), int(ds.fps), cols, episodes, obs_key, image_name)
 
 
 def read_columns(ds: Any, keys: Sequence[str]) -> dict[str, np.ndarray]:
@@ -279,7 +288,8 @@ def concat_frames(parts: Sequence[Frames]) -> Frames:
         raise ValueError("parts must hold at least one Frames. Got none.")
     first = parts[0]
     for p in parts[1:]:
-        if p.fps != first.fps or set(p.columns) != set(first.columns) or p.observation_feature != first.observation_feature:
+        if (p.fps != first.fps or set(p.columns) != set(first.columns)
+                or p.observation_feature != first.observation_feature or p.image_name != first.image_name):
             raise ValueError(f"datasets {first.root} and {p.root} must have the same fps and features to be "
                              f"joined. Got fps {first.fps} / {p.fps}, features {sorted(first.columns)} / "
                              f"{sorted(p.columns)}.")
@@ -297,7 +307,8 @@ def concat_frames(parts: Sequence[Frames]) -> Frames:
     for k, (s, e) in episodes.items():
         ep_col[s:e] = k
     columns["episode_index"] = ep_col
-    return Frames("+".join(p.root for p in parts), first.fps, columns, episodes, first.observation_feature)
+    return Frames("+".join(p.root for p in parts), first.fps, columns, episodes, first.observation_feature,
+                  first.image_name)
 
 
 class SequenceDataset(torch.utils.data.Dataset):
@@ -311,7 +322,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         episodes: episode indices to use (a split); None: all.
         stride: frames between window starts; default ``seq_len`` (every frame once).
         config: policy config for the feature check (``image_shape``, ``action_dim``).
-        image_name: the image's name in the dataset when ``frames`` is a root.
+        image_name: the image's name in the dataset when ``frames`` is a root; None: its one image.
 
     Examples:
         >>> ds = SequenceDataset("datasets/canyon_expert_small", 32)   # doctest: +SKIP
@@ -327,7 +338,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         episodes: Sequence[int] | None = None,
         stride: int | None = None,
         config: Any = None,
-        image_name: str = "raycast",
+        image_name: str | None = None,
     ) -> None:
         if not isinstance(seq_len, int | np.integer) or seq_len < 1:
             raise ValueError(f"seq_len must be a positive integer. Got {seq_len!r}.")

@@ -73,9 +73,11 @@ class DataConfig:
     extra_roots: list[str] = field(default_factory=list)
     """Further datasets with the same features (e.g. DAgger rounds, ``augment.mode=policy``):
     their episodes join ``root``'s in the episode split."""
-    image_name: str = "raycast"
+    image_name: str | None = None
     """Image name in the dataset: its float copy (``complementary_info.<name>_float``, or
-    ``observation.<name>`` in older recordings), else ``observation.images.<name>``."""
+    ``observation.<name>`` in older recordings), else ``observation.images.<name>``; None:
+    the dataset's one image (the env observation it was recorded from: CanyonRun
+    ``raycast``, ForestTarget ``image``)."""
     seq_len: int = 32
     """T: frames per training window (truncated BPTT length; state starts at zero)."""
     stride: int = 16
@@ -184,9 +186,9 @@ class EvalConfig:
     )
     """Keyword arguments of ``gymnasium.make`` (``max_steps`` shortens episodes)."""
     observation_key: str | None = None
-    """Image entry of the env's Dict observation the policy reads; None: ``data.image_name``
-    (the recorder names the dataset's image after the env's entry: CanyonRun ``raycast``,
-    ForestTarget ``image``)."""
+    """Image entry of the env's Dict observation the policy reads; None: the dataset's image
+    name (``data.image_name``: the recorder names the dataset's image after the env's entry,
+    CanyonRun ``raycast``, ForestTarget ``image``)."""
     reset_options: list[dict[str, Any]] = field(default_factory=list)
     """``env.reset`` options of the validation episodes, episode ``i`` taking entry
     ``i mod len`` (as the recorder's ``env.reset_options``); empty: none (CanyonRun).

@@ -223,7 +223,6 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         the content of ``final_metrics.json`` (also written into ``cfg.output_dir``).
     """
     t_start = time.perf_counter()
-    eval_key = cfg.eval.observation_key or cfg.data.image_name
     if cfg.eval.episodes:
         check_eval_metric(cfg)
     accelerator = Accelerator()
@@ -256,6 +255,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     # --- data: windows of T frames, split by episode ---
     frames = concat_frames([load_frames(root, cfg.policy, image_name=cfg.data.image_name)
                             for root in [cfg.data.root, *cfg.data.extra_roots]])
+    eval_key = cfg.eval.observation_key or frames.image_name
     train_eps, val_eps = split_episodes(sorted(frames.episodes), cfg.data.val_fraction, cfg.data.split_seed)
     train_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=train_eps, stride=cfg.data.stride)
     val_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=val_eps) if val_eps else None
