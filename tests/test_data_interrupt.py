@@ -74,7 +74,9 @@ def test_sigint_and_sigterm_keep_completed_episodes(tmp_path):
     while not all(sent.values()) and time.monotonic() < deadline:
         for s, p in procs.items():
             if not sent[s] and _episodes_written(roots[s]) >= 2:
-                time.sleep(0.1)  # into the third episode
+                # into the third episode: it lasts at least 0.5 s (sleeps only grow under
+                # load), and half of that leaves the second one's commit time to finish
+                time.sleep(0.25)
                 p.send_signal(s)
                 sent[s] = True
             if p.poll() is not None and not sent[s]:
