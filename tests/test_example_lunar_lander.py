@@ -29,9 +29,9 @@ pytest.importorskip("Box2D", reason="examples/lunar_lander needs Box2D: pip inst
 if str(EXAMPLE) not in sys.path:
     sys.path.insert(0, str(EXAMPLE))
 
+import fly_pilots as lander_pilots  # noqa: E402
 import lunar_lander_pad as lander  # noqa: E402
 from lander_expert import PadExpert  # noqa: E402
-import fly_pilots as lander_pilots  # noqa: E402
 from lander_raster import PAD  # noqa: E402
 
 

@@ -13,6 +13,7 @@ from guardian_policy.experiment import (
     markdown_report,
     merge_runs,
     plot_conditions,
+    plot_field_figures,
     plot_saliency_pairs,
     plot_timeline,
     plot_tradeoff,
@@ -355,3 +356,20 @@ def test_plots_write_pngs(tmp_path):
     assert _is_png(plot_saliency_pairs(examples, tmp_path / "saliency.png"))
     with pytest.raises(ValueError, match="cfc"):
         plot_saliency_pairs([examples[0] | {"cfc": np.zeros((5, 5))}], tmp_path / "y.png")
+
+
+def test_field_plot_draws_the_figures_a_users_env_reports(tmp_path):
+    """An env that reports success only (no max(d), max(v)) gets its success and collision
+    panels, no empty ones; results without field figures are refused."""
+    from PIL import Image
+
+    cond = {"success_rate": 0.3, "success_rate_ci": [0.2, 0.4], "risk_level": 0.5, "risk_ci": [0.4, 0.6]}
+    one = plot_field_figures({"conditions": {"pilot_alone": cond}, "paper": {}}, tmp_path / "one.png")
+    forest = {"max_deviation_mean": 1.0, "max_deviation_ci": [0.9, 1.1], "max_speed_mean": 2.0,
+              "max_speed_ci": [1.9, 2.1], **cond}
+    four = plot_field_figures({"conditions": {"pilot_alone": forest}, "paper": {}}, tmp_path / "four.png")
+    assert _is_png(one) and _is_png(four)
+    # two panels against four, at the same width a panel (the tight bounding box trims a margin)
+    assert 1.8 < Image.open(four).width / Image.open(one).width < 2.2
+    with pytest.raises(ValueError, match="field figures"):
+        plot_field_figures({"conditions": {"pilot_alone": {"risk_level": 0.5}}}, tmp_path / "none.png")

@@ -25,6 +25,7 @@ it) and import ``lunar_lander_pad``, or name the env in a recipe as
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -390,7 +391,9 @@ PEER_PILOTS: dict[str, tuple[str, dict[str, float]]] = {
 }
 
 
-def _peer_factory(base: str, kwargs: dict[str, float]):
+def _peer_factory(base: str, kwargs: dict[str, float]) -> Callable[..., Any]:
+    """make_pilot's factory of the package's ``base`` pilot with the peers' ``kwargs``
+    (a caller's keyword arguments win)."""
     return lambda env, **kw: make_pilot(base, env, **{**kwargs, **kw})
 
 

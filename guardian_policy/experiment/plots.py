@@ -24,7 +24,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from guardian_policy.experiment.summary import FIELD_FIGURES, PAPER, condition_order
+from guardian_policy.experiment.report import field_figures
+from guardian_policy.experiment.summary import PAPER, condition_order
 
 _EVENT_STYLE = {"waypoint": ("tab:green", ":"), "crash": ("tab:red", "-"),
                 "fallback": ("tab:purple", "--"), "success": ("tab:green", "-")}
@@ -106,10 +107,15 @@ def plot_conditions(results: Mapping[str, Any], path: str | os.PathLike[str]) ->
 
 
 def has_field_figures(results: Mapping[str, Any]) -> bool:
-    """Whether ``results`` holds the field figures (max(d), max(v), success) of an env that
-    reports them."""
-    conds = results.get("conditions") or {}
-    return any(f"{n}_mean" in c or n in c for c in conds.values() for n in FIELD_FIGURES)
+    """Whether ``results`` holds field figures (max(d), max(v), success) of an env that
+    reports them (:func:`~guardian_policy.experiment.report.field_figures`)."""
+    return bool(field_figures(results))
+
+
+#: field figure -> its panel: (value key, interval key, title, colour)
+_FIELD_PANELS = {"max_deviation": ("max_deviation_mean", "max_deviation_ci", "max(d) (m)", "tab:blue"),
+                 "max_speed": ("max_speed_mean", "max_speed_ci", "max(v) (m/s)", "tab:purple"),
+                 "success_rate": ("success_rate", "success_rate_ci", "success rate", "tab:green")}
 
 
 def plot_field_figures(results: Mapping[str, Any], path: str | os.PathLike[str]) -> Path:
@@ -131,12 +137,11 @@ def plot_field_figures(results: Mapping[str, Any], path: str | os.PathLike[str])
     paper = results.get("paper") or {}
     names = condition_order(conds)
     x = np.arange(len(names))
-    panels = (("max_deviation_mean", "max_deviation_ci", "max(d) (m)", "tab:blue"),
-              ("max_speed_mean", "max_speed_ci", "max(v) (m/s)", "tab:purple"),
-              ("success_rate", "success_rate_ci", "success rate", "tab:green"),
-              ("risk_level", "risk_ci", "collision rate", "tab:red"))
-    fig = _figure((max(10.0, 2.4 * len(names)), 4.0))
-    axes = fig.subplots(1, 4)
+    # a panel for each field figure the run holds (a user's env may report success only)
+    panels = [_FIELD_PANELS[n] for n in field_figures(results)]
+    panels.append(("risk_level", "risk_ci", "collision rate", "tab:red"))
+    fig = _figure((max(2.5 * len(panels), 0.6 * len(panels) * len(names)), 4.0))
+    axes = np.atleast_1d(fig.subplots(1, len(panels)))
     for ax, (key, ci_key, label, color) in zip(axes, panels, strict=True):
         v = np.array([_f(conds[n].get(key)) for n in names])
         ax.bar(x, v, color=color, alpha=0.7, yerr=_ci_err(v, [conds[n].get(ci_key) for n in names]),

@@ -155,12 +155,6 @@ def field_figures(results: Mapping[str, Any]) -> list[str]:
     return [n for n in FIELD_FIGURES if any(f"{n}_mean" in c or n in c for c in conds.values())]
 
 
-def has_field_figures(results: Mapping[str, Any]) -> bool:
-    """Whether the run's conditions hold :data:`~.summary.FIELD_FIGURES` (ForestTarget's
-    max(d), max(v) and success; a user's env's success)."""
-    return bool(field_figures(results))
-
-
 def _mean_std_ci(c: Mapping[str, Any], name: str) -> str:
     return (f"{_num(c.get(name + '_mean'), '.2f')} ± {_num(c.get(name + '_std'), '.2f')}"
             f"{_ci(c.get(name + '_ci'), '.2f')}")
@@ -200,8 +194,9 @@ def _field_table(results: Mapping[str, Any]) -> list[str]:
     tests = results.get("tests") or {}
     paper = _paper(results)
     figures = field_figures(results)
-    own = [h for n in figures for h in _field_columns(n)[0]]
-    tested = [h for n in figures for h in _field_columns(n)[1]]
+    columns = [_field_columns(n) for n in figures]
+    own = [h for a, _ in columns for h in a]
+    tested = [h for _, b in columns for h in b]
     header = ["condition", "episodes", *own, "collisions [95% CI]", "intervention rate", *tested,
               "p collisions", "risk diff [95% CI]"]
     rows = []
@@ -222,7 +217,7 @@ def _field_table(results: Mapping[str, Any]) -> list[str]:
     return _table(header, rows)
 
 
-def _field_cell(e: Mapping[str, Any], figures: Sequence[str] = tuple(FIELD_FIGURES)) -> str:
+def _field_cell(e: Mapping[str, Any], figures: Sequence[str]) -> str:
     return " / ".join(_pct(e.get(n)) if FIELD_FIGURES[n] == "rate" else _num(e.get(f"{n}_mean"), ".2f")
                       for n in figures)
 
