@@ -7,11 +7,25 @@
 #
 # Flights: the six simulated pilot profiles x 8 rounds per condition on the held-out test
 # seeds 0..7 (the same forests, start points, seasons and pilot noise in every condition:
-# paired flights; 8 pilot_alone + 8 attention_gated_gaze = the paper's 16 per person). Seed
+# paired flights; 8 pilot_alone + 8 attention_gated_gaze = the paper's 16 per person). On
+# ForestTarget a simulated pilot's intention is ForestTeleoperator's (the EnvSpec's
+# human_intent): a cruise speed chosen per flight with the spread of the paper's people
+# flying alone (max(v) 1.56 +- 0.52 m/s), slowing near trunks by the steering law, and
+# corrections in discrete moves of 0.2-0.5 s (sources in
+# guardian_policy/envs/forest/teleoperator.py); the profile's delay, gain, motor noise,
+# distraction and gaze act on it as on every env. Seed
 # k starts at start point k % 4 in season (k + k // 4) % 3 (guardian_policy.experiment.envs
 # .forest_reset_options): every start twice per profile and condition, spring/autumn/winter
 # 3/2/3 times. --rounds=24 flies 3x as many (every (start, season) pair twice); the paper's
 # table is then the first 8 rounds (paper_protocol). Full-length flights (max_time 60 s).
+#
+# Power (guardian_policy.experiment.stats: cohens_d, mann_whitney_power, mann_whitney_n; the
+# run's p-values are Mann-Whitney's against pilot_alone). The paper's field effects are
+# d = 0.29 for max(d) (1.03 +- 0.55 -> 0.86 +- 0.62 m) and d = 0.90 for max(v) (1.56 +- 0.52
+# -> 1.10 +- 0.50 m/s). With 6 profiles, 8 rounds give 48 flights per condition: power 0.98
+# for an effect of max(v)'s size and 0.28 for one of max(d)'s. 80% power for max(d) needs 199
+# flights per condition, --rounds=34 (split by seed range with experiment-merge, README):
+#   python -c "from guardian_policy.experiment.stats import *; d = cohens_d(1.03, .55, .86, .62); print(d, mann_whitney_n(d), mann_whitney_power(48, d))"
 #
 # Conditions: pilot_alone and attention_gated_gaze (the paper's), guardian_alone (f_G flies,
 # no pilot), linear_blend (a fixed 50/50 mix), risk_filter (the guardian flies while the time
@@ -46,14 +60,10 @@
 #       --gating.d_f=null --gating.ttc_threshold_s=null --gating.blend_alpha=null \
 #       "--tuning.d_f=[0.1, 0.15, 0.2, 0.3, 0.4, 0.5]" --out=outputs/forest_tune --workers=2
 #
-# Cost, measured on this 2-core machine (one core busy with a training run): ~59 ms per flight
-# step in lockstep at 144x256 (render + simulated pilot + guardian forward + VBP + QP; 4
-# flights x 50 steps of risk_filter in 11.8 s; one flight alone 85 ms/step, start-up
-# included). 416 flights (8 conditions x 6 profiles x 8 + 8 guardian alone + 24 tuning); the
-# expert reaches the chair in ~180 steps (its 96 demonstrations: 17,300 frames), and a
-# lockstep cell lasts as long as its longest flight, so ~200-350 step-equivalents per flight:
-# ~4,900-8,600 CPU-s, ~40-70 min on 2 workers (up to ~2 h if most flights run into the 60 s
-# timeout); estimated from the step cost above, not timed with all eight conditions.
+# Cost, measured on this 2-core machine (an AMD EPYC, nothing else running): 27 min for the
+# 24 tuning flights of the random gate's rates and the 392 flights (8 conditions x 6 profiles
+# x 8 + 8 guardian alone), ~3.3 s of wall time per flight with 2 workers; the simulated
+# people take ~35 s to the chair, the guardian ~18 s. --rounds=34 would take about 2 h.
 env_id: guardian_policy/ForestTarget-v0
 env_kwargs: {resolution: [144, 256], control_rate: 10.0, max_time: 60.0}
 guardian: forest_cfc

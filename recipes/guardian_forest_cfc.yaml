@@ -1,9 +1,10 @@
 # The ForestTarget guardian f_G (`forest_cfc`): the drone preset conv backbone (5 layers for
 # 3x144x256 RGB) -> dense -> CfC -> 4 commands (vx, vy, vz, yaw rate), behaviour-cloned on
-# the expert's flights to the red chair (recipes/record_forest_expert.yaml, seeds
-# 3000..3095, 96 flights, 17,300 frames at 10 Hz, closed-loop recovery augmentation on).
+# the expert's flights to the red chair (the first 96 flights of
+# recipes/record_forest_expert.yaml, seeds 3000..3095, 17,300 frames at 10 Hz, closed-loop
+# recovery augmentation on).
 #
-#   guardian-policy record recipes/record_forest_expert.yaml --workers=2
+#   guardian-policy record recipes/record_forest_expert.yaml --workers=2 --episodes=96
 #   OMP_NUM_THREADS=1 guardian-policy train recipes/guardian_forest_cfc.yaml
 #   python -m guardian_policy.training.export runs/guardian_forest_cfc forest_cfc
 #

@@ -53,7 +53,7 @@ optim:
 eval:
   every: 300
   episodes: 4
-  # 5100..5103: disjoint from the recording seeds 3000..3095, the test / experiment
+  # 5100..5103: disjoint from the recording seeds 3000..3191, the test / experiment
   # seeds 0..99, the canyon's validation 5000..5099 and the expert's tuning (>= 10000)
   first_seed: 5100
   env_id: guardian_policy/ForestTarget-v0

@@ -1,4 +1,4 @@
-# The guardian's ForestTarget training data: 96 flights of the privileged expert
+# The guardian's ForestTarget training data: 192 flights of the privileged expert
 # (guardian_policy.envs.forest.expert.ForestExpert) to the red chair, the paper's second
 # experiment in simulation, with closed-loop recovery augmentation. 144x256 RGB stored as
 # video (AV1, decoded with PyAV), ~173 frames per flight at 10 Hz.
@@ -7,7 +7,7 @@
 #
 # Episode i is reset with seed `seed + i` (forest, perturbations) and reset_options entry
 # i % 12: every start point (0-3) meets every season (spring, autumn, winter) once in
-# each block of 12 episodes, so the 96 flights are 8 per (start, season) pair, each in its
+# each block of 12 episodes, so the 192 flights are 16 per (start, season) pair, each in its
 # own forest. meta/guardian_episodes.jsonl lists seed and options per episode.
 env:
   id: guardian_policy/ForestTarget-v0
@@ -58,6 +58,6 @@ augment:
   min_steps: 3
   max_steps: 8
   axis_magnitude: [0.5, 0.6, 0.25, 0.5]
-episodes: 96
-seed: 3000                # seeds 3000..3095: disjoint from the expert's tuning (>= 10000) and evaluation (0..19) seeds
+episodes: 192
+seed: 3000                # seeds 3000..3191: disjoint from the expert's tuning (>= 10000) and evaluation (0..19) seeds
 workers: 1

@@ -46,5 +46,5 @@ dataset:
 augment:
   enabled: false
 episodes: 48
-seed: 3200                # seeds 3200..3247: disjoint from the expert's demonstrations (3000..3095), validation (5100..) and test (0..99) seeds
+seed: 3200                # seeds 3200..3247: disjoint from the expert's demonstrations (3000..3191), validation (5100..) and test (0..99) seeds
 workers: 1

@@ -151,7 +151,7 @@ def test_the_recipe_refuses_saliency_without_f_R_and_reserved_seeds():
     with pytest.raises(RecipeError, match="attention_gated_saliency needs pilot_model"):
         parse_recipe(ExperimentConfig, [RECIPE, "--pilot_model=null",
                                         "--conditions=[pilot_alone, attention_gated_saliency]"])
-    with pytest.raises(RecipeError, match="expert demonstration seeds 3000..3095"):
+    with pytest.raises(RecipeError, match="expert demonstration seeds 3000..3191"):
         parse_recipe(ExperimentConfig, [RECIPE, "--tuning.first_seed=3000"])
     with pytest.raises(RecipeError, match="validation seeds 5100..5199"):
         parse_recipe(ExperimentConfig, [RECIPE, "--first_seed=5150"])

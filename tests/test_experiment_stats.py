@@ -14,9 +14,12 @@ from guardian_policy.experiment.stats import (
     bootstrap_ci,
     cliffs_delta,
     cluster_bootstrap_ci,
+    cohens_d,
     fisher_exact_p,
     hodges_lehmann_shift,
+    mann_whitney_n,
     mann_whitney_p,
+    mann_whitney_power,
     paired_hodges_lehmann,
     relative_risk,
     risk_difference,
@@ -390,3 +393,39 @@ def test_attention_analysis_effects_pair_the_frames():
     lo, hi = e["cliffs_delta_ci"]
     assert lo <= e["cliffs_delta"] <= hi
     assert paired_effects(np.array([]), np.array([]))["hl_shift"] is None
+
+
+# ---------------------------------------------------------------- planning
+
+
+def test_cohens_d_of_the_papers_field_table():
+    # Yin et al.'s field test: max(d) 1.03 +- 0.55 m alone, 0.86 +- 0.62 m with the guardian
+    assert cohens_d(1.03, 0.55, 0.86, 0.62) == pytest.approx(0.17 / math.sqrt((0.55**2 + 0.62**2) / 2))
+    assert cohens_d(1.0, 1.0, 1.0, 1.0) == 0.0
+    with pytest.raises(ValueError, match="both standard deviations"):
+        cohens_d(1.0, 0.0, 2.0, 0.0)
+
+
+@pytest.mark.parametrize("d", [0.29, 0.9])
+def test_mann_whitney_n_reaches_its_power_in_simulation(d):
+    n = mann_whitney_n(d, power=0.8)
+    assert mann_whitney_power(n, d) >= 0.8 > mann_whitney_power(n - 1, d)
+    # Monte Carlo: 2000 experiments of two normal groups shifted by d; the share that the
+    # two-sided test finds at alpha 0.05 is the power (standard error ~0.009). Noether's
+    # approximation errs on the safe side at small n: 0.84 at n = 24 (d = 0.9), 0.80 at n = 199
+    rng = np.random.default_rng(0)
+    x = rng.normal(d, 1.0, size=(2000, n))
+    y = rng.normal(0.0, 1.0, size=(2000, n))
+    p = scipy.stats.mannwhitneyu(x, y, alternative="two-sided", axis=1).pvalue
+    assert 0.78 <= np.mean(p < 0.05) <= 0.87
+
+
+def test_mann_whitney_power_grows_with_n_and_effect():
+    assert mann_whitney_power(10, 0.5) < mann_whitney_power(40, 0.5) < mann_whitney_power(40, 1.0)
+    assert mann_whitney_power(40, -0.5) == mann_whitney_power(40, 0.5)
+    with pytest.raises(ValueError, match="effect_size"):
+        mann_whitney_n(0.0)
+    with pytest.raises(ValueError, match="power"):
+        mann_whitney_n(0.5, power=1.0)
+    with pytest.raises(ValueError, match="n_per_group"):
+        mann_whitney_power(1, 0.5)

@@ -106,6 +106,34 @@ def test_the_export_command_writes_into_a_folder_of_ones_own(tiny_run: Path, tmp
         assert torch.equal(a, b), name
 
 
+def test_the_export_keeps_each_rounds_held_out_figures_for_the_card(tiny_run: Path, tmp_path: Path) -> None:
+    from guardian_policy.policies.hub import folder_model_card
+    from guardian_policy.training.export import main as export_main
+
+    def evaluation(policy: str, success: float, crash: float) -> Path:
+        f = tmp_path / f"{Path(policy).name}.json"
+        f.write_text(json.dumps({"policy": policy, "episodes": 48, "seeds": list(range(48)),
+                                 "success_rate": success, "success_rate_ci95": [0.0, 1.0],
+                                 "crash_rate": crash, "crash_rate_ci95": [0.0, 1.0], "reward": 1.0,
+                                 "env": {"env_id": "guardian_policy/CanyonRun-v0", "env_kwargs": {}}}))
+        return f
+
+    rounds = [evaluation("runs/r0", 0.25, 0.75), evaluation("runs/r1", 0.5, 0.5)]
+    out = export_main([str(tiny_run), "rounds", "--destination", str(tmp_path / "shipped"),
+                       "--test-json", str(evaluation("runs/r2", 0.875, 0.125)),
+                       "--rounds-json", *map(str, rounds)])
+    summary = json.loads((out / "training_summary.json").read_text())
+    assert [r["policy"] for r in summary["rounds"]] == ["runs/r0", "runs/r1"]
+    assert [r["success_rate"] for r in summary["rounds"]] == [0.25, 0.5]
+    card = folder_model_card(out)
+    table = card.split("## Training rounds", 1)[1].split("##", 1)[0]
+    assert "| 0 | `runs/r0` | 48 | 25.0% | 75.0% |" in table
+    assert "| 2 | `runs/r2` (this policy) | 48 | 87.5% | 12.5% |" in table
+    with pytest.raises(SystemExit):  # a table of rounds ends with the exported one's figures
+        export_main([str(tiny_run), "rounds", "--destination", str(tmp_path / "x"),
+                     "--rounds-json", str(rounds[0])])
+
+
 def kill_training_after(args: list[str], run_dir: Path, step: int, hf_cache: Path) -> None:
     """Start ``guardian-policy train ARGS --output_dir=RUN_DIR`` in a process and SIGKILL it
     once its last checkpoint is at ``step`` or later (within 60 s)."""
@@ -169,6 +197,9 @@ def test_recipes_parse() -> None:
     for name in ("pilot_imitation_canyon", "guardian_forest_cfc"):
         cfg = parse_config([str(REPO / "recipes" / f"{name}.yaml")])
         assert cfg.eval.first_seed >= 100 and cfg.steps > 0
+    for name in ("dagger_forest", "dagger_canyon"):
+        for rnd in plan(parse_dagger([str(REPO / "recipes" / f"{name}.yaml")])):
+            assert rnd.train.eval.first_seed >= 100 and rnd.train.steps > 0
     # every round of the paper's comparison: same data, budget and optimizer, only the head differs
     recipe = str(REPO / "recipes" / "dagger_canyon.yaml")
     cfcs, lstms = (plan(parse_dagger([recipe, f"--train.policy.head={h}"])) for h in ("cfc", "lstm"))

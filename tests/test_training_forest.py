@@ -15,6 +15,8 @@ from test_data_forest import record_tiny_forest
 from guardian_policy.data.loading import SequenceDataset
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.training.config import TEST_SEEDS
+from guardian_policy.training.dagger import parse_config as parse_dagger
+from guardian_policy.training.dagger import plan
 from guardian_policy.training.evaluation import (
     episode_options,
     evaluate_policy,
@@ -28,9 +30,10 @@ from guardian_policy.utils.stats import wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 RECIPE = REPO / "recipes" / "guardian_forest_cfc.yaml"
+DAGGER = REPO / "recipes" / "dagger_forest.yaml"
 FOREST = "guardian_policy/ForestTarget-v0"
 FOREST_FIGURES = {"reward", "crash_rate", "success_rate", "max_deviation", "max_speed"}
-RECORDING_SEEDS = range(3000, 3096)  # recipes/record_forest_expert.yaml
+RECORDING_SEEDS = range(3000, 3192)  # recipes/record_forest_expert.yaml
 # the recipe, shrunk: T = 8 windows of the 12-frame flights, a narrow CfC, 8 steps of 2
 # windows, one closed-loop flight of 1 s at the end
 TINY = [
@@ -143,6 +146,24 @@ def test_recipe_validation_schedule_seeds_and_inputs():
 
     names = {STATE_KEYS[i] for i in cfg.policy.state_indices}
     assert names == {"v_forward", "v_right", "v_up", "roll", "pitch", "yaw_rate"}  # no chair
+
+
+def test_dagger_rounds_fly_the_learner_on_the_envs_dagger_seeds():
+    rounds = plan(parse_dagger([str(DAGGER), "--rounds=2"]))
+    assert [r.round for r in rounds] == [0, 1, 2]
+    for r in rounds[1:]:
+        rec = r.record
+        seeds = range(rec.seed, rec.seed + rec.episodes)
+        assert set(seeds) <= set(range(4000, 5000))  # FOREST_SPEC's DAgger row
+        assert not set(seeds) & (set(RECORDING_SEEDS) | set(TEST_SEEDS) | set(range(5100, 5200)))
+        # the learner flies every step of the flight (60 s at 10 Hz), the expert labels it
+        a = rec.augment
+        assert (a.mode, a.start_probability, a.warmup_steps, a.min_steps) == ("policy", 1.0, 0, 600)
+        assert r.train.init_from == rounds[r.round - 1].train.output_dir
+    # round 0 is the shipped recipe's cloning on the whole expert recording, validated longer
+    shipped, first = parse_config([str(RECIPE)]), rounds[0].train
+    assert (first.policy, first.data.seq_len, first.augment) == (shipped.policy, shipped.data.seq_len, shipped.augment)
+    assert rounds[1].record.env.reset_options == first.eval.reset_options == shipped.eval.reset_options
 
 
 def test_a_metric_the_env_does_not_report_fails_before_training(forest_data, tmp_path):

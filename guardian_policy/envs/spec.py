@@ -20,10 +20,10 @@ A ``module:id`` gymnasium id (``"my_lab.hover:Hover-v0"``) imports its module fi
 is found by :func:`env_spec` from a recipe alone (the module must be trusted, see
 :mod:`guardian_policy.utils.env_ids`).
 
-Fields that name code (``expert``, ``record_fields``, ``reset_options``, ``qp_model``) take
-a callable or a ``"module:attr"`` string, resolved on use by :func:`resolve`: the package's
-specs name their experts and models by string so that describing an env imports none of
-its simulators.
+Fields that name code (``expert``, ``human_intent``, ``record_fields``, ``reset_options``,
+``qp_model``) take a callable or a ``"module:attr"`` string, resolved on use by
+:func:`resolve`: the package's specs name their experts and models by string so that
+describing an env imports none of its simulators.
 
 This module imports nothing of the package but its argument checks.
 """
@@ -57,6 +57,10 @@ class EnvSpec:
     ``action_names``            one name per action entry (dataset ``names``, plots)
     ``expert``                  the privileged expert: a class or factory, built by
                                 :func:`guardian_policy.pilots.make_expert`; None: none
+    ``human_intent``            what a simulated person intends to command: a class or
+                                factory like ``expert``, built by
+                                :func:`guardian_policy.pilots.make_intent`; None: the
+                                expert's command
     ``gaze_targets``            the names ``info["gaze_targets"]`` may hold
     ``default_control_rate``    control rate (Hz) when the env's kwargs set none
     ``record_fields``           last step's info -> the env's fields of an episode
@@ -95,6 +99,7 @@ class EnvSpec:
     image_key: str
     action_names: tuple[str, ...]
     expert: CodeRef | None = None
+    human_intent: CodeRef | None = None
     gaze_targets: tuple[str, ...] = ()
     default_control_rate: float = 20.0
     record_fields: CodeRef | None = None
@@ -124,7 +129,7 @@ class EnvSpec:
                 raise ValueError(f"EnvSpec.{name} must be a tuple of non-empty strings. Got {value!r}.")
         if not self.action_names:
             raise ValueError("EnvSpec.action_names must name at least one action entry. Got ().")
-        for name in ("expert", "record_fields", "reset_options", "qp_model", "privileged_state"):
+        for name in ("expert", "human_intent", "record_fields", "reset_options", "qp_model", "privileged_state"):
             value = getattr(self, name)
             if value is not None and not callable(value) and not _is_ref(value):
                 raise ValueError(f"EnvSpec.{name} must be a callable, a 'module:attr' string or None. "

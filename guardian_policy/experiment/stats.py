@@ -14,6 +14,12 @@ Effect sizes, so that a p-value never stands without the size of what it tests:
   differences (beside Wilcoxon's signed-rank test);
 - :func:`cluster_bootstrap_ci`: their intervals where the samples are paired through shared
   clusters (the experiment's seeds, the attention analysis's frames).
+
+Planning, so that an experiment is sized before it flies:
+
+- :func:`cohens_d`: a standardized effect from two published means and standard deviations;
+- :func:`mann_whitney_power`, :func:`mann_whitney_n`: the power of Mann-Whitney's test at a
+  sample size, and the sample size for a power (Noether 1987).
 """
 
 from __future__ import annotations
@@ -164,6 +170,68 @@ def mann_whitney_p(x: object, y: object) -> float:
         return 1.0
     res = scipy.stats.mannwhitneyu(xa, ya, alternative="two-sided", method="auto")
     return float(min(1.0, res.pvalue))
+
+
+# ---------------------------------------------------------------- planning
+
+
+def cohens_d(mean1: float, sd1: float, mean2: float, sd2: float) -> float:
+    """Standardized difference ``(mean1 - mean2) / sqrt((sd1^2 + sd2^2) / 2)`` of two groups of
+    equal size, from published means and standard deviations.
+
+    Raises:
+        ValueError: a value that is not finite, or both standard deviations zero.
+    """
+    values = (mean1, sd1, mean2, sd2)
+    if not all(isinstance(v, numbers.Real) and math.isfinite(v) for v in values) or min(sd1, sd2) < 0:
+        raise ValueError(f"cohens_d needs finite means and non-negative standard deviations. Got {values}.")
+    pooled = math.sqrt((sd1 * sd1 + sd2 * sd2) / 2)
+    if pooled == 0:
+        raise ValueError("cohens_d: both standard deviations are zero.")
+    return (mean1 - mean2) / pooled
+
+
+def _check_planning(effect_size: object, alpha: object) -> None:
+    if not (isinstance(effect_size, numbers.Real) and math.isfinite(effect_size) and effect_size != 0):
+        raise ValueError(f"effect_size must be a finite non-zero number. Got {effect_size!r}.")
+    if not (isinstance(alpha, numbers.Real) and 0 < alpha < 1):
+        raise ValueError(f"alpha must be in (0, 1). Got {alpha!r}.")
+
+
+def mann_whitney_power(n_per_group: int, effect_size: float, alpha: float = 0.05) -> float:
+    """Power of the two-sided Mann-Whitney U test of two groups of ``n_per_group`` when the
+    groups are normal with standardized shift ``effect_size`` (Cohen's d).
+
+    Noether's (1987, JASA 82) normal approximation: ``P(X > Y) = Phi(d / sqrt 2)`` and
+    ``z = sqrt(3 N) |P(X > Y) - 1/2| - z_(1 - alpha/2)`` with ``N = 2 n_per_group``.
+
+    Raises:
+        ValueError: ``n_per_group`` below 2, a zero or non-finite effect, ``alpha`` outside (0, 1).
+    """
+    _check_planning(effect_size, alpha)
+    n = _count(n_per_group, "n_per_group")
+    if n < 2:
+        raise ValueError(f"n_per_group must be at least 2. Got {n}.")
+    p = scipy.stats.norm.cdf(abs(effect_size) / math.sqrt(2))
+    z = math.sqrt(3 * 2 * n) * (p - 0.5) - scipy.stats.norm.ppf(1 - alpha / 2)
+    return float(scipy.stats.norm.cdf(z))
+
+
+def mann_whitney_n(effect_size: float, power: float = 0.8, alpha: float = 0.05) -> int:
+    """Smallest group size at which :func:`mann_whitney_power` reaches ``power``.
+
+    Raises:
+        ValueError: a zero or non-finite effect, ``power`` or ``alpha`` outside (0, 1).
+    """
+    _check_planning(effect_size, alpha)
+    if not (isinstance(power, numbers.Real) and 0 < power < 1):
+        raise ValueError(f"power must be in (0, 1). Got {power!r}.")
+    p = scipy.stats.norm.cdf(abs(effect_size) / math.sqrt(2))
+    z = scipy.stats.norm.ppf(1 - alpha / 2) + scipy.stats.norm.ppf(power)
+    n = max(2, math.ceil(z * z / (6 * (p - 0.5) ** 2)))
+    while mann_whitney_power(n, effect_size, alpha) < power:  # guard the ceil against rounding
+        n += 1
+    return n
 
 
 # ---------------------------------------------------------------- effect sizes

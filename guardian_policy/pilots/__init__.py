@@ -9,6 +9,7 @@ from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
 from guardian_policy.pilots.network_pilot import NetworkPilot
 from guardian_policy.pilots.registry import (
     make_expert,
+    make_intent,
     make_pilot,
     pilot_names,
     register_pilot,
@@ -35,6 +36,7 @@ __all__ = [
     "load_profiles",
     "fly",
     "make_expert",
+    "make_intent",
     "make_pilot",
     "pilot_names",
     "register_pilot",

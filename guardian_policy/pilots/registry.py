@@ -4,7 +4,8 @@
 name                            pilot
 ==============================  ===========================================================
 ``expert``                      the environment's privileged scripted expert
-a profile of ``profiles.yaml``  :class:`SimulatedHumanPilot` around the expert
+a profile of ``profiles.yaml``  :class:`SimulatedHumanPilot` around the env's
+                                ``human_intent`` (:func:`make_intent`; else the expert)
 ``profile``                     the profile named by ``profile=`` (recording recipes'
                                 ``pilot.profile``)
 ``noisy``                       :class:`NoisyPilot` around the expert (``eps=0.3``)
@@ -27,12 +28,13 @@ action scaling); otherwise with ``rate_hz = 1 / dt`` where it takes one.
 
 The human profiles (``profiles.yaml`` beside this module, installed with the package;
 ``profiles_file`` names a file of your own) describe the person, not the vehicle, and serve
-every environment unchanged. What differs per vehicle comes from the environment: the
-intention (its expert: 2 stick axes for CanyonRun's F-16, 4 commands vx, vy, vz, yaw rate
-for ForestTarget's quadrotor, motor noise and gain acting on each), ``dt`` (the delay
-line), ``fov_deg`` (gaze noise in image units) and ``info["gaze_targets"]`` (what the
-eye fixates: for the drone the chair, the nearest tree on the flight line, the path 2 s
-ahead). No further vehicle parameter was needed.
+every environment unchanged. What differs per vehicle comes from the environment:
+the intention (the EnvSpec's ``human_intent``: on CanyonRun the expert's 2 stick axes
+of the F-16; on ForestTarget a teleoperator's 4 commands vx, vy, vz, yaw rate, with a
+person's speed choice, steering law and intermittent corrections; motor noise and gain
+act on each), ``dt`` (the delay line), ``fov_deg`` (gaze noise in image units) and
+``info["gaze_targets"]`` (what the eye fixates: for the drone the chair, the nearest tree
+on the flight line, the path 2 s ahead).
 """
 
 from __future__ import annotations
@@ -60,6 +62,30 @@ def env_timing(env: Any) -> tuple[float, tuple[float, float]]:
     return float(dt), tuple(getattr(core, "fov_deg", (120.0, 60.0)))
 
 
+def _env_id(env: Any, what: str) -> str:
+    gym_spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
+    env_id = getattr(gym_spec, "id", None)
+    if not isinstance(env_id, str):
+        raise ValueError(f"env must be made by gymnasium.make (its spec names its id) to have {what}. "
+                         f"Got {type(env).__name__} without an id.")
+    return env_id
+
+
+def _build(ref: Any, env: Any, kwargs: dict[str, Any]) -> Pilot:
+    cls = resolve(ref)
+    if hasattr(cls, "for_env"):  # controllers that read the env's action scaling
+        return cls.for_env(env, **kwargs)
+    # a controller that takes a control rate gets the env's; a constructor's own TypeError
+    # (a bad keyword of the caller's) stays visible
+    try:
+        takes_rate = "rate_hz" in inspect.signature(cls).parameters
+    except (TypeError, ValueError):  # builtins without a signature
+        takes_rate = False
+    if takes_rate and "rate_hz" not in kwargs:
+        kwargs = {**kwargs, "rate_hz": 1.0 / env_timing(env)[0]}
+    return cls(**kwargs)
+
+
 def make_expert(env: Any, **kwargs: Any) -> Pilot:
     """The privileged expert of ``env``: its :class:`~guardian_policy.envs.EnvSpec`'s
     ``expert`` (looked up by the env's gymnasium id).
@@ -68,26 +94,24 @@ def make_expert(env: Any, **kwargs: Any) -> Pilot:
         ValueError: the env has no gymnasium id, no registered record, or its record names
             no expert.
     """
-    gym_spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
-    env_id = getattr(gym_spec, "id", None)
-    if not isinstance(env_id, str):
-        raise ValueError(f"env must be made by gymnasium.make (its spec names its id) to have an expert. "
-                         f"Got {type(env).__name__} without an id.")
-    spec = env_spec(env_id)
+    spec = env_spec(_env_id(env, "an expert"))
     if spec.expert is None:
-        raise ValueError(f"{spec.name} ({env_id}) has no expert: its EnvSpec.expert is None.")
-    expert_cls = resolve(spec.expert)
-    if hasattr(expert_cls, "for_env"):  # experts that read the env's action scaling
-        return expert_cls.for_env(env, **kwargs)
-    # an expert that takes a control rate gets the env's; a constructor's own TypeError
-    # (a bad keyword of the caller's) stays visible
-    try:
-        takes_rate = "rate_hz" in inspect.signature(expert_cls).parameters
-    except (TypeError, ValueError):  # builtins without a signature
-        takes_rate = False
-    if takes_rate and "rate_hz" not in kwargs:
-        kwargs = {**kwargs, "rate_hz": 1.0 / env_timing(env)[0]}
-    return expert_cls(**kwargs)
+        raise ValueError(f"{spec.name} ({spec.env_id}) has no expert: its EnvSpec.expert is None.")
+    return _build(spec.expert, env, kwargs)
+
+
+def make_intent(env: Any, **kwargs: Any) -> Pilot:
+    """What a simulated person intends to command on ``env``: its EnvSpec's ``human_intent``
+    (ForestTarget: :class:`~guardian_policy.envs.forest.teleoperator.ForestTeleoperator`),
+    or the expert where the record names none.
+
+    Raises:
+        ValueError: as :func:`make_expert`.
+    """
+    spec = env_spec(_env_id(env, "a simulated person"))
+    if spec.human_intent is None:
+        return make_expert(env, **kwargs)
+    return _build(spec.human_intent, env, kwargs)
 
 
 PilotFactory = Callable[..., Any]
@@ -158,7 +182,7 @@ def make_pilot(name: str, env: Any, *, profile: str | None = None, profiles_file
         pilot = _FACTORIES[name](env, **kwargs)
     elif name in profiles:
         dt, fov = env_timing(env)
-        pilot = SimulatedHumanPilot(make_expert(env), profiles[name], dt=dt, fov_deg=fov)
+        pilot = SimulatedHumanPilot(make_intent(env), profiles[name], dt=dt, fov_deg=fov)
     else:
         raise ValueError(f"pilot.name must be one of {[*_FACTORIES, 'profile', *profiles]}. Got {name!r}.")
     if not (callable(getattr(pilot, "act", None)) and callable(getattr(pilot, "reset", None))):

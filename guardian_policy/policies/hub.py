@@ -169,6 +169,26 @@ _INDEX_METRICS = ("crash_rate", "reward", "success_rate")
 """The held-out figures of the card's ``model-index``."""
 
 
+_ROUND_COLUMNS = (("success_rate", "success", "{:.1%}"), ("crash_rate", "crash", "{:.1%}"),
+                  ("waypoint_fraction", "waypoints", "{:.1%}"), ("reward", "return", "{:.2f}"),
+                  ("max_deviation", "max(d) m", "{:.2f}"))
+
+
+def _rounds_table(rounds: list[dict[str, Any]]) -> list[str]:
+    """The card's table of training rounds, each on the same held-out flights; the last is the
+    card's policy."""
+    cols = [c for c in _ROUND_COLUMNS if all(c[0] in r for r in rounds)]
+    lines = ["## Training rounds", "",
+             "Each round of the recipe flown alone on the same held-out flights as above:", "",
+             "| round | policy | flights | " + " | ".join(c[1] for c in cols) + " |",
+             "|---|---|---|" + "---|" * len(cols)]
+    for k, r in enumerate(rounds):
+        cells = [fmt.format(float(r[key])) for key, _, fmt in cols]
+        this = " (this policy)" if k == len(rounds) - 1 else ""
+        lines.append(f"| {k} | `{r['policy']}`{this} | {r.get('episodes', '?')} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def _fields(config: Any) -> dict[str, Any]:
     if isinstance(config, dict):
         return dict(config)
@@ -303,6 +323,9 @@ def model_card(repo_id: str | None, config: Any, summary: dict[str, Any] | None 
         lines += ["", "Closed-loop flights are chaotic: on another CPU the same seed can fly "
                   "another flight, so these figures repeat statistically, within their "
                   "intervals, and exactly only on the machine that flew them.", ""]
+    rounds = (summary or {}).get("rounds")
+    if test and rounds:
+        lines += _rounds_table([*rounds, {**test, "policy": test.get("policy", name)}])
     lines += ["## Architecture", "", "| field | value |", "|---|---|", rows, ""]
     if summary is not None:
         commands = list(summary.get("commands") or [])

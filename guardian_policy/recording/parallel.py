@@ -130,22 +130,28 @@ def _worker(
     cfg: RecordConfig, root: str, seeds: list[int], events: mp.Queue, parent_pid: int
 ) -> None:
     die_with_parent(parent_pid)
-    # with the parent gone nobody reads the queue; exiting must not wait on it
-    events.cancel_join_thread()
+
     def progress(ev: dict) -> None:
         events.put(ev)
 
-    # Ctrl-C in the terminal reaches us directly; the recorder's handlers take over.
-    summary = record_to(cfg, root, seeds, progress)
-    events.put(
-        {
-            "event": "done",
-            "root": root,
-            "episodes": summary.episodes,
-            "dropped": summary.dropped_frames,
-            "interrupted": summary.interrupted,
-        }
-    )
+    try:
+        # Ctrl-C in the terminal reaches us directly; the recorder's handlers take over.
+        summary = record_to(cfg, root, seeds, progress)
+        events.put(
+            {
+                "event": "done",
+                "root": root,
+                "episodes": summary.episodes,
+                "dropped": summary.dropped_frames,
+                "interrupted": summary.interrupted,
+            }
+        )
+    finally:
+        # At exit the queue's feeder thread delivers what is still buffered (the last
+        # episode and "done"; skipping that lost them from the parent's tally). With the
+        # parent gone nobody reads, and exiting must not wait on it.
+        if os.getppid() != parent_pid:
+            events.cancel_join_thread()
 
 
 def parts_folder(root: str | Path) -> Path:

@@ -3,7 +3,7 @@
 ``guardian-policy train recipes/guardian_forest_cfc.yaml --optim.lr=1e-3 --steps=500``
 
 Seeds used by training and evaluation (all disjoint within an env; the two envs' worlds
-differ, so CanyonRun 3000..3099 and ForestTarget 3000..3095 do not meet):
+differ, so CanyonRun 3000..3099 and ForestTarget 3000..3191 do not meet):
 
 =================  ==============================================================
 seeds              used for
@@ -16,8 +16,9 @@ seeds              used for
                    of docs/model_card_log.md)
 2000 .. 2049       CanyonRun pilot demonstration (``recipes/record_canyon_pilot.yaml``)
 3000 .. 3099       CanyonRun threshold tuning of the paper experiment (``recipes/experiment_canyon.yaml``)
-3000 .. 3095       ForestTarget expert demonstration (``recipes/record_forest_expert.yaml``)
+3000 .. 3191       ForestTarget expert demonstration (``recipes/record_forest_expert.yaml``)
 3200 .. 3247       ForestTarget pilot demonstration (``recipes/record_forest_pilot.yaml``)
+4000 .. 4999       ForestTarget DAgger (``recipes/dagger_forest.yaml``; round r: 4000 + 100 (r - 1) ..)
 5000 .. 5099       CanyonRun validation during training (``eval.first_seed``)
 5100 .. 5199       ForestTarget validation during training
                    (``recipes/guardian_forest_cfc.yaml``; ``eval.reset_options`` cycles the

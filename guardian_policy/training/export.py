@@ -114,9 +114,28 @@ def export_pretrained(
     return out
 
 
+ROUND_FIGURES = ("episodes", "success_rate", "crash_rate", "reward", "waypoint_fraction",
+                 "max_deviation", "max_speed")
+"""The held-out figures kept of each earlier round (``training_summary.json``'s ``rounds``)."""
+
+
+def round_figures(evaluation: dict[str, Any], source: str | Path = "evaluation") -> dict[str, Any]:
+    """The figures of one round's held-out evaluation (the evaluation CLI's ``--json``): its
+    ``policy`` and the :data:`ROUND_FIGURES` it holds.
+
+    Raises:
+        ValueError: ``evaluation`` names no policy or holds no episodes (``source`` is named).
+    """
+    if not isinstance(evaluation, dict) or not evaluation.get("policy") or not evaluation.get("episodes"):
+        raise ValueError(f"{source}: a round's evaluation must name its policy and hold episodes "
+                         "(the --json of python -m guardian_policy.training.evaluation).")
+    return {"policy": str(evaluation["policy"]),
+            **{k: evaluation[k] for k in ROUND_FIGURES if k in evaluation}}
+
+
 def main(argv: list[str] | None = None) -> Path:
     """CLI: ``python -m guardian_policy.training.export RUN_DIR NAME [--which last] [--test-json F]
-    [--destination DIR]``."""
+    [--rounds-json F ...] [--destination DIR]``."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run_dir")
     ap.add_argument("name")
@@ -124,14 +143,23 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("--test-json", default=None,
                     help="held-out evaluation to store as test_closed_loop (the --json of "
                          "python -m guardian_policy.training.evaluation)")
+    ap.add_argument("--rounds-json", nargs="+", default=None, metavar="F",
+                    help="held-out evaluations of the earlier training rounds, in order (the --json "
+                         "of python -m guardian_policy.training.evaluation), stored as rounds: the "
+                         "model card's table of rounds ends with --test-json's")
     ap.add_argument("--destination", default=None, metavar="DIR",
                     help="parent folder of the exported policy (default: the package's pretrained/; "
                          "a user's env ships its policies beside its own code)")
     args = ap.parse_args(argv)
-    extra = None
+    extra: dict[str, Any] = {}
     if args.test_json:
-        extra = {"test_closed_loop": read_json(args.test_json)}
-    out = export_pretrained(args.run_dir, args.name, which=args.which, extra=extra, destination=args.destination)
+        extra["test_closed_loop"] = read_json(args.test_json)
+    if args.rounds_json:
+        if not args.test_json:
+            ap.error("--rounds-json needs --test-json: the table of rounds ends with the exported one")
+        extra["rounds"] = [round_figures(read_json(f), f) for f in args.rounds_json]
+    out = export_pretrained(args.run_dir, args.name, which=args.which, extra=extra or None,
+                            destination=args.destination)
     print(out)
     return out
 

@@ -13,8 +13,9 @@ Examples::
     guardian-policy train recipes/guardian_forest_cfc.yaml --output_dir=runs/try --resume
     python -m guardian_policy.training.train recipes/pilot_imitation_canyon.yaml --eval.every=0
 
-The canyon guardians' rounds (behaviour cloning, then DAgger) run as one command,
-``guardian-policy dagger recipes/dagger_canyon.yaml`` (:mod:`guardian_policy.training.dagger`).
+The guardians' rounds (behaviour cloning, then DAgger) run as one command,
+``guardian-policy dagger recipes/dagger_canyon.yaml`` (or ``dagger_forest.yaml``;
+:mod:`guardian_policy.training.dagger`).
 """
 
 from __future__ import annotations
