@@ -118,7 +118,8 @@ def test_simulated_pilots_fly_the_env_human_intent():
 
 
 @pytest.mark.parametrize("bad", [("speed_median", 0.0), ("speed_sigma", -0.1), ("min_speed_ratio", 0.0),
-                                 ("speed_range", (2.0, 1.0)), ("correction_interval_s", (0.0, 0.5))])
+                                 ("speed_range", (2.0, 1.0)), ("correction_interval_s", (0.0, 0.5)),
+                                 ("dt", 0.0)])
 def test_bad_arguments_are_named(bad):
     name, value = bad
     with pytest.raises(ValueError, match=name):

@@ -56,6 +56,7 @@ class ForestTeleoperator:
         min_speed_ratio: the steering law's slowest speed, as a share of the cruise speed.
         correction_interval_s: (shortest, longest) time (s) a planned move runs before the
             next revision; each interval is drawn uniformly.
+        dt: the env's control period (s): each ``act`` advances the person's clock by it.
         expert_kwargs: for the route planner
             (:class:`~guardian_policy.envs.forest.expert.ForestExpert`; its ``cruise_speed``
             is set at each revision).
@@ -67,9 +68,10 @@ class ForestTeleoperator:
     def __init__(self, *, speed_median: float = 1.5, speed_sigma: float = 0.33,
                  speed_range: tuple[float, float] = (0.6, 3.0), comfort_clearance: float = 2.0,
                  min_speed_ratio: float = 0.3,
-                 correction_interval_s: tuple[float, float] = (0.2, 0.5),
+                 correction_interval_s: tuple[float, float] = (0.2, 0.5), dt: float = 0.1,
                  **expert_kwargs: Any) -> None:
-        for name, v in (("speed_median", speed_median), ("comfort_clearance", comfort_clearance)):
+        for name, v in (("speed_median", speed_median), ("comfort_clearance", comfort_clearance),
+                        ("dt", dt)):
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number. Got {v!r}.")
         if not (isinstance(speed_sigma, int | float) and 0 <= speed_sigma <= 2):
@@ -86,7 +88,7 @@ class ForestTeleoperator:
         self.comfort_clearance, self.min_speed_ratio = float(comfort_clearance), float(min_speed_ratio)
         self.correction_interval_s = (float(correction_interval_s[0]), float(correction_interval_s[1]))
         self.planner = ForestExpert(**expert_kwargs)
-        self.dt = 0.1
+        self.dt = float(dt)
         self.reset(None)
 
     @classmethod
@@ -97,9 +99,8 @@ class ForestTeleoperator:
         scale = np.asarray(core.action_scale, dtype=np.float64)
         kwargs.setdefault("max_speed", tuple(float(v) for v in scale[:3]))
         kwargs.setdefault("max_yaw_rate_deg", math.degrees(float(scale[3])))
-        person = cls(**kwargs)
-        person.dt = float(core.dt)
-        return person
+        kwargs.setdefault("dt", float(core.dt))
+        return cls(**kwargs)
 
     def reset(self, seed: int | None = None) -> None:
         """Start a flight: draw its cruise speed (from ``seed``) and forget the last move."""
