@@ -3,8 +3,10 @@
 The model (fixed before any experiment; the profiles live in ``profiles.yaml`` beside this
 module, installed with the package, :data:`PROFILES_PATH`):
 
-- **Intention.** A task controller (the environment's scripted expert) says what a fully
-  attentive, perfect pilot would command from what is on the display.
+- **Intention.** A task controller says what a fully attentive pilot would command from
+  what is on the display: the env's ``human_intent`` where its EnvSpec names one
+  (ForestTarget's ``ForestTeleoperator``: a person's speed choice and discrete corrections),
+  else its scripted expert (:func:`~guardian_policy.pilots.make_intent`).
 - **Perception-action delay.** The intention reaches the stick after the reaction delay
   ``tau`` (100-400 ms in tracking tasks, McRuer & Jex 1967's crossover model), of which a
   skilled pilot hides the fraction ``anticipation`` by prediction (Wickens & Hollands,
