@@ -9,7 +9,6 @@ statistics, the EnvSpec registration, and that the example imports only public n
 
 from __future__ import annotations
 
-import ast
 import json
 import math
 import sys
@@ -19,10 +18,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from public_api import private_imports
+
+from guardian_policy.pilots import PEER_PILOTS
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "lunar_lander"
-PUBLIC_MODULES = {"guardian_policy", "guardian_policy.envs", "guardian_policy.pilots",
-                  "guardian_policy.policies", "guardian_policy.coop"}
 
 # Box2D is the optional extra "lunar" (the Makefile installs it)
 pytest.importorskip("Box2D", reason="examples/lunar_lander needs Box2D: pip install -e '.[lunar]'")
@@ -172,8 +172,8 @@ def _step_statistics(name: str, **kwargs) -> tuple[int, int]:
                                                     ("laggy", {"p_repeat": 0.85}, 0.85),
                                                     ("peer_noisy", {}, 0.3), ("peer_laggy", {}, 0.85)])
 def test_the_classic_pilots_per_step_statistics(name, kwargs, p):
-    """The package's pilots with the peers' parameters, and the names the example registers
-    for them (the experiment's profiles), corrupt the expert at the peers' rates."""
+    """The package's pilots with the peers' parameters, and its names for them
+    (``PEER_PILOTS``, the experiment's profiles), corrupt the expert at the peers' rates."""
     events, n = _step_statistics(name, **kwargs)
     # binomial: within 4 standard deviations (a false alarm about once in 16,000 runs)
     assert abs(events - n * p) <= 4 * math.sqrt(n * p * (1 - p)), (events, n, p)
@@ -205,39 +205,6 @@ def test_the_envspec_is_registered_and_builds_the_pilots(monkeypatch):
 
 
 # ---------------------------------------------------------------- public API only
-
-
-def private_imports(source: str) -> list[str]:
-    """Every import of ``source`` that reaches past the package's public API: a module under
-    guardian_policy other than :data:`PUBLIC_MODULES`, or a name starting with ``_``."""
-    bad = []
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Import):
-            for alias in node.names:
-                if alias.name.split(".")[0] == "guardian_policy" and alias.name not in PUBLIC_MODULES:
-                    bad.append(f"import {alias.name}")
-        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "guardian_policy":
-            if node.module not in PUBLIC_MODULES:
-                bad.append(f"from {node.module} import ...")
-                continue
-            for alias in node.names:
-                # "from guardian_policy import training" reaches a private layer too
-                submodule = node.module == "guardian_policy" and alias.name in _SUBMODULES
-                if alias.name.startswith("_") or (submodule and f"guardian_policy.{alias.name}"
-                                                  not in PUBLIC_MODULES):
-                    bad.append(f"from {node.module} import {alias.name}")
-        elif isinstance(node, ast.Attribute) and node.attr.startswith("_"):
-            root = node.value
-            while isinstance(root, ast.Attribute):
-                root = root.value
-            if isinstance(root, ast.Name) and root.id == "guardian_policy":
-                bad.append(f"guardian_policy...{node.attr}")
-    return bad
-
-
-_SUBMODULES = {p.stem if p.is_file() else p.name
-               for p in (Path(__file__).resolve().parents[1] / "guardian_policy").iterdir()
-               if not p.name.startswith(("_", "."))}
 
 
 def test_the_checker_finds_private_imports():
@@ -318,7 +285,7 @@ def test_the_pilot_model_and_experiment_recipes_use_the_envspecs_seeds():
 
     exp = parse_recipe(ExperimentConfig, [str(RECIPES / "experiment_lunar.yaml")])
     assert exp.env_id == f"lunar_lander_pad:{lander.ENV_ID}"
-    assert set(lander.PEER_PILOTS) <= set(exp.profiles)
+    assert set(PEER_PILOTS) <= set(exp.profiles)
     # the peers' protocol: 3 x 100 episodes on seeds no recording, validation or tuning uses
     assert exp.seeds == list(range(300))
     assert exp.guardian == str(SHIPPED_GUARDIAN.relative_to(EXAMPLE.parents[1]))

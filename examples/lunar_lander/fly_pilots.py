@@ -18,7 +18,6 @@ The table (markdown) goes to stdout, progress to stderr.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from collections.abc import Sequence
@@ -32,13 +31,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the env's module, be
 
 import lunar_lander_pad  # noqa: E402 (registers the env and its EnvSpec)
 
-from guardian_policy.pilots import load_profiles, make_pilot, reset_pilot  # noqa: E402
+from guardian_policy.experiment import wilson_interval  # noqa: E402
+from guardian_policy.pilots import PEER_PILOTS, load_profiles, make_pilot, reset_pilot  # noqa: E402
 
 OUTCOMES = lunar_lander_pad.OUTCOMES
 SCRIPTED = ("expert", "noisy", "laggy")
-#: the peers' pilots, as Yoneda et al. (2023) define them (lunar_lander_pad.PEER_PILOTS):
+#: the peers' pilots, as Yoneda et al. (2023) define them (guardian_policy.pilots.PEER_PILOTS):
 #: make_pilot keyword arguments of the package's noisy and laggy pilots
-PILOT_KWARGS: dict[str, dict[str, float]] = {base: kw for base, kw in lunar_lander_pad.PEER_PILOTS.values()}
+PILOT_KWARGS: dict[str, dict[str, float]] = {base: kw for base, kw in PEER_PILOTS.values()}
 #: Yoneda et al. (2023), pilots alone, % over 3 x 100 episodes: (success, crash); their
 #: expert is a SAC policy with the pad's position, ours a scripted controller
 PEERS: dict[str, tuple[float, float]] = {"expert": (77.7, 12.3), "noisy": (20.7, 28.3), "laggy": (21.3, 76.7)}
@@ -48,20 +48,6 @@ ROUND_STRIDE = 100
 def profile_names() -> list[str]:
     """The package's shipped simulated human profiles, in the file's order."""
     return list(load_profiles())
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval ``(low, high)`` of a proportion ``k / n`` (95 % for z = 1.96).
-
-    Raises:
-        ValueError: ``n < 1`` or ``k`` outside ``0..n``.
-    """
-    if n < 1 or not 0 <= k <= n:
-        raise ValueError(f"k and n must satisfy 0 <= k <= n, n >= 1. Got k={k}, n={n}.")
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def fly_episode(env: gym.Env, pilot: Any, seed: int) -> dict[str, Any]:
@@ -111,7 +97,7 @@ def summarize(name: str, records: list[dict[str, Any]]) -> dict[str, Any]:
                            "mean_steps": float(np.mean([r["steps"] for r in records]))}
     for k in OUTCOMES:
         hits = sum(r["outcome"] == k for r in records)
-        row[k] = (hits / n, *wilson(hits, n))
+        row[k] = (hits / n, *wilson_interval(hits, n))
     return row
 
 

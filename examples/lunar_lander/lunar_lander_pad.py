@@ -11,12 +11,11 @@ has to see it. Importing this module registers::
                    gaze targets waypoint / path / threat, 50 Hz, the record's fields
                    (success, floating, pad chunk), the experiment's success rate,
                    reserved seeds
-    pilots         peer_noisy, peer_laggy: the peers' noisy and laggy pilots
-                   (:data:`PEER_PILOTS`) around PadExpert
 
-The module lives outside the package and uses only its public API (``guardian_policy.envs``'s
-``EnvSpec`` and ``register_env``, ``guardian_policy.pilots``' ``make_pilot`` and
-``register_pilot``); put its folder on ``sys.path`` (a script beside it has
+The peers' noisy and laggy pilots are the package's ``peer_noisy`` and ``peer_laggy``
+(``guardian_policy.pilots.PEER_PILOTS``), built around this EnvSpec's expert. The module
+lives outside the package and uses only its public API (``guardian_policy.envs``'s
+``EnvSpec`` and ``register_env``); put its folder on ``sys.path`` (a script beside it has
 it) and import ``lunar_lander_pad``, or name the env in a recipe as
 ``lunar_lander_pad:lunar_lander_example/LunarLanderPad-v0`` with
 ``GUARDIAN_POLICY_ENV_MODULES=lunar_lander_pad``.
@@ -25,7 +24,6 @@ it) and import ``lunar_lander_pad``, or name the env in a recipe as
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -37,7 +35,6 @@ from lander_expert import PadExpert
 from lander_raster import BODY, LEG, LanderRaster
 
 from guardian_policy.envs import EnvSpec, register_env
-from guardian_policy.pilots import make_pilot, register_pilot
 
 ENV_ID = "lunar_lander_example/LunarLanderPad-v0"
 
@@ -380,25 +377,6 @@ def episode_fields(info: dict[str, Any]) -> dict[str, Any]:
     return {"success": bool(info["success"]), "floating": bool(info["floating"]),
             "pad_chunk": int(info["pad_chunk"])}
 
-
-#: the peers' pilots (Yoneda et al. 2023): registered pilot name -> (the package's pilot,
-#: its keyword arguments). Noisy: a uniform random action with probability 0.3 each step;
-#: laggy: the previous action again with probability 0.85 (the package's default is Reddy et
-#: al.'s 0.8).
-PEER_PILOTS: dict[str, tuple[str, dict[str, float]]] = {
-    "peer_noisy": ("noisy", {"eps": 0.3}),
-    "peer_laggy": ("laggy", {"p_repeat": 0.85}),
-}
-
-
-def _peer_factory(base: str, kwargs: dict[str, float]) -> Callable[..., Any]:
-    """make_pilot's factory of the package's ``base`` pilot with the peers' ``kwargs``
-    (a caller's keyword arguments win)."""
-    return lambda env, **kw: make_pilot(base, env, **{**kwargs, **kw})
-
-
-for _name, (_base, _kwargs) in PEER_PILOTS.items():
-    register_pilot(_name, _peer_factory(_base, _kwargs), overwrite=True)
 
 if ENV_ID not in gym.registry:
     gym.register(ENV_ID, entry_point=LunarLanderPadEnv)

@@ -10,6 +10,11 @@ second of trimming flight). The scripted expert flies, so episodes last as they 
 Steps per second are given in wall-clock time and in this thread's CPU time; on a
 machine shared with other jobs the second is the fairer per-core figure.
 
+Any other registered env (``guardian-policy bench env ID``, ``ID`` a gymnasium id with an
+:class:`~guardian_policy.envs.EnvSpec`, ``module:id`` for a user's env whose module
+``GUARDIAN_POLICY_ENV_MODULES`` lists) is timed the same way with its EnvSpec's expert
+flying: steps and resets per second, wall clock and CPU, with no split.
+
 ``--batch 1 8 50`` adds the batched CanyonRun (:mod:`guardian_policy.envs.canyon.vector`):
 aircraft-steps per CPU-second of ``vec.step`` for each ``N`` beside the single env's
 ``env.step``, in interleaved rounds of the same process (ranges over the rounds), with
@@ -23,14 +28,18 @@ import statistics
 import time
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from guardian_policy.bench.timing import time_expert_steps
 from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
 from guardian_policy.envs.canyon.expert import CanyonExpert
 from guardian_policy.envs.canyon.vector import CanyonVectorEnv
+from guardian_policy.pilots import make_expert
+from guardian_policy.utils.env_ids import check_env_id
 
 ENVS = ("canyon",)
+"""Envs with a detailed benchmark; any other registered gymnasium id gets the generic one."""
 
 
 def bench_canyon(steps: int = 5000, seed: int = 0, control_rate: float = 20.0,
@@ -71,6 +80,56 @@ def bench_canyon(steps: int = 5000, seed: int = 0, control_rate: float = 20.0,
         "fdm_steps_per_control_step": env.aircraft.n_sub, "reset_ms": reset_ms,
         "rays": env.caster.rows * env.caster.cols,
     }
+
+
+def bench_registered(env_id: str, steps: int = 2000, seed: int = 0, resets: int = 5) -> dict[str, Any]:
+    """Benchmark any env with an EnvSpec (``module:id`` allowed) while its expert flies:
+    ``env.step`` and ``env.reset`` per second, wall clock and this thread's CPU.
+
+    Raises:
+        ValueError: non-positive ``steps`` or ``resets``; an id that is not trusted or has no
+            EnvSpec, or an EnvSpec without an expert (the message names it).
+    """
+    if steps < 1 or resets < 1:
+        raise ValueError(f"steps and resets must be positive. Got steps={steps}, resets={resets}.")
+    env = gym.make(check_env_id(env_id, name="env"))
+    expert = make_expert(env)
+    env.reset(seed=seed)  # the first reset (imports, renderer contexts) is not timed
+    t0, c0 = time.perf_counter(), time.thread_time()
+    for k in range(resets):
+        env.reset(seed=seed + 1 + k)
+    reset_wall, reset_cpu = time.perf_counter() - t0, time.thread_time() - c0
+    obs, info = env.reset(seed=seed)
+    expert.reset(seed)
+
+    def next_episode(k: int) -> tuple[Any, dict]:
+        reset = env.reset(seed=seed + resets + k)
+        expert.reset(seed + resets + k)
+        return reset
+
+    t = time_expert_steps(env, expert, obs, info, steps, (), next_episode)
+    n, episodes, wall, cpu = t["steps"], t["episodes"], t["wall_s"], t["cpu_s"]
+    env.close()
+    return {"env": env_id, "steps": n, "episodes": episodes, "steps_per_s": n / wall,
+            "steps_per_cpu_s": n / cpu, "step_us": wall / n * 1e6, "step_cpu_us": cpu / n * 1e6,
+            "reset_ms": reset_wall / resets * 1e3, "reset_cpu_ms": reset_cpu / resets * 1e3}
+
+
+def _kv_table(head: str, rows: list[tuple[str, str]]) -> str:
+    """``head``, a rule, then one aligned ``label  value`` line per row."""
+    w = max(len(a) for a, _ in rows)
+    return "\n".join([head, "-" * len(head)] + [f"{a:<{w}}  {b}" for a, b in rows])
+
+
+def _registered_table(res: dict[str, Any]) -> str:
+    rows = [
+        ("steps / s (1 process, wall clock)", f"{res['steps_per_s']:,.0f}"),
+        ("steps / CPU-s (this thread's CPU time)", f"{res['steps_per_cpu_s']:,.0f}"),
+        ("step (wall clock / CPU)", f"{res['step_us']:.1f} / {res['step_cpu_us']:.1f} us"),
+        ("reset (wall clock / CPU)", f"{res['reset_ms']:.1f} / {res['reset_cpu_ms']:.1f} ms"),
+        ("steps / episodes", f"{res['steps']} / {res['episodes']}"),
+    ]
+    return _kv_table(f"{res['env']} (its EnvSpec's expert flying)", rows)
 
 
 def _single_round(env: Any, expert: Any, seed: int, steps: int) -> float:
@@ -175,16 +234,15 @@ def _table(res: dict[str, Any]) -> str:
         ("reset", f"{res['reset_ms']:.1f} ms"),
         ("steps / episodes", f"{res['steps']} / {res['episodes']}"),
     ]
-    w = max(len(a) for a, _ in rows)
-    head = f"CanyonRun-v0 ({res['mode']}, {res['control_rate_hz']:g} Hz)"
-    return "\n".join([head, "-" * len(head)] + [f"{a:<{w}}  {b}" for a, b in rows])
+    return _kv_table(f"CanyonRun-v0 ({res['mode']}, {res['control_rate_hz']:g} Hz)", rows)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run an environment benchmark, print a table, return the figures."""
     ap = argparse.ArgumentParser(prog="guardian-policy bench env",
                                  description="Benchmark an environment in one process.")
-    ap.add_argument("env", choices=ENVS, help="which environment")
+    ap.add_argument("env", help=f"which environment: {', '.join(ENVS)}, or a gymnasium id with an EnvSpec "
+                                "(module:id for a user's env listed in GUARDIAN_POLICY_ENV_MODULES)")
     ap.add_argument("--steps", type=int, default=5000, help="env steps to time")
     ap.add_argument("--seed", type=int, default=0, help="first world seed")
     ap.add_argument("--control-rate", type=float, default=20.0, help="Hz")
@@ -194,6 +252,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     help="also the batched CanyonRun of these sizes (e.g. 1 8 50), side by side")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of --batch")
     args = ap.parse_args(argv)
+    if args.env not in ENVS:
+        if args.batch:
+            ap.error(f"--batch is CanyonRun's (env canyon). Got env {args.env!r}.")
+        res = bench_registered(args.env, args.steps, args.seed, args.resets)
+        print(_registered_table(res))
+        return res
     res = bench_canyon(args.steps, args.seed, args.control_rate, args.mode, args.resets)
     print(_table(res))
     if args.batch:

@@ -54,7 +54,7 @@ def time_expert_steps(env: Any, expert: Any, obs: Any, info: dict, steps: int, k
     The expert acts outside the timed region; when an episode ends, ``next_episode(k)``
     (k = 1, 2, ...) resets env and expert and returns the new ``(obs, info)``; resets stay out
     of the figures, and the env's split timers ``env.timing[key]`` for ``keys`` are zeroed at
-    the start and carried across resets.
+    the start and carried across resets (``keys=()``: an env without split timers).
 
     Returns:
         ``steps``, ``episodes``, ``wall_s`` and ``cpu_s`` (this thread's CPU time) of the steps,
@@ -74,7 +74,8 @@ def time_expert_steps(env: Any, expert: Any, obs: Any, info: dict, steps: int, k
         if term or trunc:
             kept = {key: env.timing[key] for key in keys}
             obs, info = next_episode(episodes)
-            env.timing.update(kept)
+            for key, value in kept.items():
+                env.timing[key] = value
             episodes += 1
     return {"steps": n, "episodes": episodes, "wall_s": t_step, "cpu_s": cpu_step,
             **{key: env.timing[key] for key in keys}}

@@ -7,7 +7,8 @@ are merged with :func:`merge_runs`, figures are drawn by the ``plot_*`` function
 - :mod:`~guardian_policy.experiment.envs`: how the experiment reads an env's
   :class:`~guardian_policy.envs.EnvSpec` (CanyonRun, ForestTarget, a user's env).
 - :mod:`~guardian_policy.experiment.stats`: bootstrap intervals, Fisher and Mann-Whitney tests,
-  effect sizes.
+  effect sizes; ``wilson_interval`` (from :mod:`guardian_policy.utils.stats`): one rate's
+  Wilson score interval.
 - :mod:`~guardian_policy.experiment.summary`: per-condition figures, the paper's numbers.
 - :mod:`~guardian_policy.experiment.results`: writing a run folder.
 - :mod:`~guardian_policy.experiment.merge`: merging run folders.
@@ -36,6 +37,7 @@ from guardian_policy.experiment.summary import (
     sweep_summary,
     to_jsonable,
 )
+from guardian_policy.utils.stats import wilson_interval
 
 __all__ = [
     "CONDITIONS",
@@ -58,5 +60,6 @@ __all__ = [
     "summarize",
     "sweep_summary",
     "to_jsonable",
+    "wilson_interval",
     "write_results",
 ]

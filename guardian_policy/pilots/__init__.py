@@ -8,6 +8,7 @@ from guardian_policy.pilots.human_input import JoystickPilot, KeyboardPilot
 from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
 from guardian_policy.pilots.network_pilot import NetworkPilot
 from guardian_policy.pilots.registry import (
+    PEER_PILOTS,
     make_expert,
     make_intent,
     make_pilot,
@@ -30,6 +31,7 @@ __all__ = [
     "NetworkPilot",
     "NoisyPilot",
     "NoopPilot",
+    "PEER_PILOTS",
     "Pilot",
     "SensorLimitedPilot",
     "SimulatedHumanPilot",

@@ -12,6 +12,8 @@ a profile of ``profiles.yaml``  :class:`SimulatedHumanPilot` around the env's
 ``laggy``                       :class:`LaggyPilot` around the expert (``p_repeat=0.8``)
 ``noop``                        :class:`NoopPilot`
 ``sensor_limited``              :class:`SensorLimitedPilot`: the expert blind to obstacles
+``peer_noisy``, ``peer_laggy``  the shared-autonomy literature's pilots (:data:`PEER_PILOTS`):
+                                ``noisy`` with ``eps=0.3``, ``laggy`` with ``p_repeat=0.85``
 ==============================  ===========================================================
 
 :func:`register_pilot` adds a name: ``factory(env, **kwargs) -> pilot``; importing
@@ -203,6 +205,22 @@ def reset_pilot(pilot: Any, seed: int | None) -> None:
         pilot.reset()
 
 
+#: The shared-autonomy literature's synthetic pilots (Reddy, Dragan & Levine 2018; Yoneda et
+#: al. 2023, whose values these are): registered name -> (the package's pilot it is, its
+#: keyword arguments). Noisy: a uniform random action with probability 0.3 each step;
+#: laggy: the previous action again with probability 0.85 (the package's ``laggy`` default
+#: is Reddy et al.'s 0.8).
+PEER_PILOTS: dict[str, tuple[str, dict[str, float]]] = {
+    "peer_noisy": ("noisy", {"eps": 0.3}),
+    "peer_laggy": ("laggy", {"p_repeat": 0.85}),
+}
+
+
+def _variant(base: str, defaults: dict[str, Any]) -> PilotFactory:
+    """A factory of the registered pilot ``base`` with keyword ``defaults`` (a caller's
+    keyword arguments win)."""
+    return lambda env, **kw: make_pilot(base, env, **{**defaults, **kw})
+
 
 register_pilot("expert", make_expert)
 register_pilot("noisy", lambda env, **kw: NoisyPilot(make_expert(env), **kw))
@@ -210,3 +228,5 @@ register_pilot("laggy", lambda env, **kw: LaggyPilot(make_expert(env), **kw))
 register_pilot("noop", lambda env, **kw: NoopPilot(int(env.action_space.shape[0]), **kw))
 register_pilot("sensor_limited", lambda env, hidden_keys=OBSTACLE_KEYS, **kw: SensorLimitedPilot(
     make_expert(env), hidden_keys, **kw))
+for _name, (_base, _defaults) in PEER_PILOTS.items():
+    register_pilot(_name, _variant(_base, _defaults))
