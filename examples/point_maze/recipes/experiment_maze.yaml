@@ -27,8 +27,10 @@ guardian: examples/point_maze/guardian_maze_cfc
 guardian_lstm: null
 pilot_model: examples/point_maze/maze_pilot_veteran
 profiles: [peer_noisy, peer_laggy, veteran]
+# the canyon's conditions but the risk filter (no time-to-collision source here):
+# gaze_presence_gating and gaze_distance_only split the gaze switch into its two triggers
 conditions: [pilot_alone, guardian_alone, attention_gated_gaze, attention_gated_saliency,
-             linear_blend, random_gating]
+             linear_blend, random_gating, gaze_presence_gating, gaze_distance_only]
 first_seed: 0
 rounds: 100
 paper_rounds: 100
@@ -55,7 +57,7 @@ tuning:
   intervention_cost: 0.5
 sweep:
   d_f: [0.05, 0.1, 0.2, 0.3, 0.5]
-  rounds: 20
+  rounds: 10
 video:
   enabled: false
 tuning_table: examples/point_maze/recipes/experiment_maze_tuning.json
