@@ -154,6 +154,25 @@ def test_cli_recipe_and_overrides(tmp_path):
     assert json.loads((root / "meta" / "info.json").read_text())["total_frames"] == 12
 
 
+def test_a_resumed_recordings_progress_counts_the_episodes_already_there(tmp_path, capsys):
+    from guardian_policy.recording.record import main
+
+    recipe = tmp_path / "toy.yaml"
+    root = tmp_path / "resumed"
+    recipe.write_text(
+        f"env:\n  id: '{TOY_ID}'\n  image_key: camera\n  kwargs: {{max_steps: 5}}\n"
+        f"pilot:\n  name: toy\ndataset:\n  root: {root}\nepisodes: 2\n"
+    )
+    assert main([str(recipe)]) == 0
+    capsys.readouterr()
+    assert main([str(recipe), "--episodes=5"]) == 0
+    err = capsys.readouterr().err
+    # the bar counts from the 2 episodes already there: it ends at 5/5 and never shows 1/5
+    # (counted from 0 it would end at 3/5)
+    assert "| 5/5 [" in err and "| 1/5 [" not in err, err
+    assert "recorded 3 episodes (after the 2 already there)" in err
+
+
 def test_cli_errors_and_overwrite_after_checks(tmp_path, capsys):
     """Recipe and folder errors print ``error: ...`` and exit 2 (no traceback), through
     the ``guardian-policy`` entry point too; ``overwrite`` removes the old dataset only

@@ -35,7 +35,7 @@ from guardian_policy.recording.config import (  # noqa: F401  (re-exported: the 
     RecordConfig,
 )
 from guardian_policy.recording.parallel import record_parallel
-from guardian_policy.recording.recorder import RecordSummary, record_to
+from guardian_policy.recording.recorder import RecordSummary, record_to, resume_plan
 from guardian_policy.utils.recipes import parse_recipe, run_recipe_command
 
 USAGE = "usage: guardian-policy record RECIPE.yaml [--a.b=value ...]  (--help for the fields)"
@@ -68,6 +68,13 @@ def run(cfg: RecordConfig, command: str | None = None) -> RecordSummary:
         if cfg.workers > 1:
             summary = record_parallel(cfg, root, seeds, bar, overwrite=cfg.dataset.overwrite)
         else:
+            if root.exists() and not cfg.dataset.overwrite:
+                # a resumed recording's bar starts at the episodes already there, as the
+                # parallel recorder's does; record_to raises a refused resume itself
+                try:
+                    bar.update(len(resume_plan(cfg, root, seeds)[1]))
+                except FileExistsError:
+                    pass
             state = {"frames": 0, "crashes": 0}
 
             def progress(ev: dict) -> None:
