@@ -138,15 +138,22 @@ def test_make_features_rejects_bad_spaces():
         )
 
 
+def _toy_recipe(tmp_path, root, episodes: int, progress: bool = False):
+    """A recording recipe of the toy env's pilot (5-step episodes) into ``root``."""
+    recipe = tmp_path / "toy.yaml"
+    recipe.write_text(
+        f"env:\n  id: '{TOY_ID}'\n  image_key: camera\n  kwargs: {{max_steps: 5}}\n"
+        f"pilot:\n  name: toy\ndataset:\n  root: {root}\nepisodes: {episodes}\n"
+        f"progress: {str(progress).lower()}\n"
+    )
+    return recipe
+
+
 def test_cli_recipe_and_overrides(tmp_path):
     from guardian_policy.recording.record import main, parse_config
 
-    recipe = tmp_path / "toy.yaml"
     root = tmp_path / "cli"
-    recipe.write_text(
-        f"env:\n  id: '{TOY_ID}'\n  image_key: camera\n  kwargs: {{max_steps: 5}}\n"
-        f"pilot:\n  name: toy\ndataset:\n  root: {root}\nepisodes: 4\nprogress: false\n"
-    )
+    recipe = _toy_recipe(tmp_path, root, episodes=4)
     # draccus merges a dict override into the recipe's dict
     cfg = parse_config([str(recipe), "--episodes=2", "--env.kwargs={max_steps: 6}"])
     assert cfg.episodes == 2 and cfg.env.kwargs == {"max_steps": 6}
@@ -157,12 +164,8 @@ def test_cli_recipe_and_overrides(tmp_path):
 def test_a_resumed_recordings_progress_counts_the_episodes_already_there(tmp_path, capsys):
     from guardian_policy.recording.record import main
 
-    recipe = tmp_path / "toy.yaml"
     root = tmp_path / "resumed"
-    recipe.write_text(
-        f"env:\n  id: '{TOY_ID}'\n  image_key: camera\n  kwargs: {{max_steps: 5}}\n"
-        f"pilot:\n  name: toy\ndataset:\n  root: {root}\nepisodes: 2\n"
-    )
+    recipe = _toy_recipe(tmp_path, root, episodes=2, progress=True)
     assert main([str(recipe)]) == 0
     capsys.readouterr()
     assert main([str(recipe), "--episodes=5"]) == 0
@@ -180,12 +183,8 @@ def test_cli_errors_and_overwrite_after_checks(tmp_path, capsys):
     from guardian_policy.cli import main as cli_main
     from guardian_policy.recording.record import main
 
-    recipe = tmp_path / "toy.yaml"
     root = tmp_path / "cli"
-    recipe.write_text(
-        f"env:\n  id: '{TOY_ID}'\n  image_key: camera\n  kwargs: {{max_steps: 5}}\n"
-        f"pilot:\n  name: toy\ndataset:\n  root: {root}\nepisodes: 2\nprogress: false\n"
-    )
+    recipe = _toy_recipe(tmp_path, root, episodes=2)
     assert main([str(recipe)]) == 0
     capsys.readouterr()
 

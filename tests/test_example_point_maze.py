@@ -70,6 +70,9 @@ def test_bad_arguments_are_named(env):
         env.reset(seed=0, options={"goal": (1, 1)})
     with pytest.raises(ValueError, match=r"options\['goal_cell'\] must be a free"):
         env.reset(seed=0, options={"goal_cell": (0, 0)})
+    for bad in [(1,), (1.5, 1), (9, 1)]:  # a wrong shape, not integers, off the map
+        with pytest.raises(ValueError, match=r"options\['reset_cell'\] must be a free"):
+            env.reset(seed=0, options={"reset_cell": bad})
 
 
 def test_cells_agree_with_gymnasium_robotics_own_geometry(env):

@@ -219,11 +219,13 @@ class PointMazeCameraEnv(gym.Env):
         for name, cell in options.items():
             if cell is None:
                 continue
-            r, c = (int(v) for v in np.asarray(cell).reshape(-1)[:2])
-            if np.asarray(cell).shape != (2,) or not (0 <= r < len(MAZE_MAP) and 0 <= c < len(MAZE_MAP[0])) \
-                    or MAZE_MAP[r][c] == 1:
+            rc = np.asarray(cell)
+            free = (rc.shape == (2,) and np.issubdtype(rc.dtype, np.integer)
+                    and 0 <= rc[0] < len(MAZE_MAP) and 0 <= rc[1] < len(MAZE_MAP[0])
+                    and MAZE_MAP[rc[0]][rc[1]] == 0)
+            if not free:
                 raise ValueError(f"options[{name!r}] must be a free (row, column) cell of the map. Got {cell!r}.")
-            options[name] = np.array([r, c])
+            options[name] = rc.astype(int)
         super().reset(seed=seed)
         inner_seed = int(self.np_random.integers(2**31 - 1))
         self.maze_env.reset(seed=inner_seed, options=options or None)
