@@ -22,6 +22,7 @@ import os
 import sys
 
 from guardian_policy import __version__
+from guardian_policy.utils.files import write_json
 
 # torch's and proxsuite's OpenMP pools spin while idle and steal each other's cores unless
 # told to wait passively; it must be set before either library loads.
@@ -65,8 +66,7 @@ def _bench(args: argparse.Namespace) -> int:
             argv = ["canyon", *argv]
         results[name] = module.main(argv)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2, default=str)
+        write_json(args.json, results, default=str)
     return 0
 
 

@@ -306,3 +306,24 @@ def test_pool_workers_die_when_the_experiment_is_killed(tmp_path):
         for pid in workers:
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
+
+
+def test_a_commands_json_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    """``--json`` outputs go through one writer: a replace after a synced temporary file, so a
+    kill mid-write leaves the previous file (here: the write fails after the temporary file)."""
+    import json
+    import os
+
+    from guardian_policy.utils.files import write_json
+
+    path = tmp_path / "out.json"
+    write_json(path, {"a": 1, "when": tmp_path}, default=str)
+    assert json.loads(path.read_text()) == {"a": 1, "when": str(tmp_path)}
+
+    def no_replace(src, dst):
+        raise OSError("killed")
+
+    monkeypatch.setattr(os, "replace", no_replace)
+    with pytest.raises(OSError, match="killed"):
+        write_json(path, {"a": 2})
+    assert json.loads(path.read_text())["a"] == 1

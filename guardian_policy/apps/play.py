@@ -19,6 +19,7 @@ import gymnasium as gym
 from guardian_policy.apps.hud import HUD
 from guardian_policy.coop.gym_wrapper import SharedAutonomyWrapper
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID, IMAGE_KEY
+from guardian_policy.pilots.flight import FlightStopped, Transition, fly
 from guardian_policy.pilots.human_input import JoystickPilot, KeyboardPilot
 from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
 from guardian_policy.policies import GuardianPolicy
@@ -50,7 +51,6 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
     # a window and input devices load only when someone flies by hand
     import pygame
 
-    import guardian_policy.envs  # noqa: F401 (registers the envs)
     if env_name not in ENVS:
         raise ValueError(f"env_name must be one of {sorted(ENVS)}. Got {env_name!r}.")
     if gaze not in ("mouse", "lsl", "none"):
@@ -92,46 +92,50 @@ def play(env_name: str = "canyon", guardian: str | None = None, *, gaze: str = "
     recorder = None
     if record is not None:
         recorder = FlightRecorder(Path(record), env, fps=round(1.0 / dt), pilot_name="human")
-    obs, info = wrapped.reset(seed=seed)
-    if recorder is not None:
         recorder.start_episode(seed)
-    total, interventions, steps, done = 0.0, 0, 0, False
+    flown = {"steps": 0, "reward": 0.0, "interventions": 0, "info": {}}
     names = {pygame.K_LEFT: "left", pygame.K_RIGHT: "right", pygame.K_UP: "up", pygame.K_DOWN: "down"}
+
+    def quit_requested() -> bool:
+        for event in pygame.event.get():
+            if event.type == pygame.QUIT or (event.type == pygame.KEYDOWN and event.key == pygame.K_ESCAPE):
+                return True
+            if event.type in (pygame.KEYDOWN, pygame.KEYUP) and event.key in names:
+                (pressed.add if event.type == pygame.KEYDOWN else pressed.discard)(names[event.key])
+        return False
+
+    def show(t: Transition) -> None:
+        sa = t.next_info["shared_autonomy"]
+        if recorder is not None:
+            recorder.add_frame(t.observation, sa["applied_action"], t.next_info, pilot_action=sa["pilot_action"],
+                               gaze=pilot.gaze(t.step * dt), intervention=sa["intervention"], reward=t.reward)
+        steps = t.step + 1
+        flown["reward"] += t.reward
+        flown["interventions"] += sa["intervention"] > 0.5
+        flown["steps"], flown["info"] = steps, t.next_info
+        step_index[0] = steps
+        text = (f"t {steps * dt:5.1f}s  reward {flown['reward']:.4f}  "
+                f"waypoints {t.next_info.get('waypoints_caught', 0)}  d {sa['attention_distance']:.2f}")
+        hud.draw(screen, t.observation[IMAGE_KEY], sa, text, env.render() if chase else None)
+        pygame.display.flip()
+        if realtime:
+            wait = steps * dt - (time.perf_counter() - clock_start)
+            if wait > 0:
+                time.sleep(wait)
+
     try:
-        while not done and (max_steps is None or steps < max_steps):
-            for event in pygame.event.get():
-                if event.type == pygame.QUIT or (event.type == pygame.KEYDOWN and event.key == pygame.K_ESCAPE):
-                    done = True
-                elif event.type in (pygame.KEYDOWN, pygame.KEYUP) and event.key in names:
-                    (pressed.add if event.type == pygame.KEYDOWN else pressed.discard)(names[event.key])
-            if done:
-                break
-            prev_obs = obs
-            obs, reward, terminated, truncated, info = wrapped.step()
-            sa = info["shared_autonomy"]
-            if recorder is not None:
-                recorder.add_frame(prev_obs, sa["applied_action"], info, pilot_action=sa["pilot_action"],
-                                   gaze=pilot.gaze(steps * dt), intervention=sa["intervention"],
-                                   reward=float(reward))
-            total += float(reward)
-            interventions += sa["intervention"] > 0.5
-            steps += 1
-            step_index[0] = steps
-            done = terminated or truncated
-            text = (f"t {steps * dt:5.1f}s  reward {total:.4f}  waypoints {info.get('waypoints_caught', 0)}"
-                    f"  d {sa['attention_distance']:.2f}")
-            hud.draw(screen, prev_obs[IMAGE_KEY], sa, text, env.render() if chase else None)
-            pygame.display.flip()
-            if realtime:
-                wait = steps * dt - (time.perf_counter() - clock_start)
-                if wait > 0:
-                    time.sleep(wait)
+        if max_steps is None or max_steps > 0:
+            try:
+                fly(pilot, wrapped, seed, max_steps=max_steps, should_stop=quit_requested, on_step=show)
+            except FlightStopped:
+                pass  # the pilot closed the window: the flight so far is the result
     finally:
         if recorder is not None:
-            recorder.finish(keep=steps > 0)
+            recorder.finish(keep=flown["steps"] > 0)
         pygame.quit()
         env.close()
-    return {"steps": steps, "reward": total, "intervention_rate": interventions / max(steps, 1),
+    info, steps = flown["info"], flown["steps"]
+    return {"steps": steps, "reward": flown["reward"], "intervention_rate": flown["interventions"] / max(steps, 1),
             "crash": bool(info.get("crash", False)), "crash_cause": info.get("crash_cause", ""),
             "waypoints_caught": int(info.get("waypoints_caught", 0))}
 

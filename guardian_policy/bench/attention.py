@@ -13,13 +13,13 @@ Also the step cost of the CfC head against the LSTM head.
 from __future__ import annotations
 
 import argparse
-import json
 
 import torch
 
 from guardian_policy.attention.visual_backprop import gradient_saliency
 from guardian_policy.bench.timing import format_table, time_calls
 from guardian_policy.policies import GuardianConfig, GuardianPolicy
+from guardian_policy.utils.files import write_json
 
 SHAPES = {"canyon": ((3, 19, 33), 2), "drone": ((3, 144, 256), 4)}
 
@@ -110,8 +110,7 @@ def main(argv: list[str] | None = None) -> dict:
           f"gradient saliency's added cost >= 3x VBP's: {'met' if ok_grad else 'NOT met'}")
     result = {"rows": rows, "threads": args.threads, "targets": {"vbp_overhead": ok_vbp, "grad_over_vbp": ok_grad}}
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+        write_json(args.json, result)
     return result
 
 

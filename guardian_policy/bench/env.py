@@ -34,6 +34,7 @@ import numpy as np
 from guardian_policy.bench.timing import time_expert_steps
 from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
 from guardian_policy.envs.canyon.expert import CanyonExpert
+from guardian_policy.envs.canyon.spec import IMAGE_KEY as CANYON_IMAGE_KEY
 from guardian_policy.envs.canyon.vector import CanyonVectorEnv
 from guardian_policy.pilots import make_expert
 from guardian_policy.utils.env_ids import check_env_id
@@ -165,7 +166,7 @@ def _vector_round(vec: Any, experts: list, seed: int, steps: int) -> float:
             sub = {k: (v[i] if not isinstance(v, dict) else
                        {g: v[g][i] for g in v if not g.startswith("_") and v[f"_{g}"][i]})
                    for k, v in info.items() if not k.startswith("_")}
-            actions[i] = ex.act({"raycast": obs["raycast"][i], "state": obs["state"][i]}, sub)
+            actions[i] = ex.act({CANYON_IMAGE_KEY: obs[CANYON_IMAGE_KEY][i], "state": obs["state"][i]}, sub)
         reset_s = vec.timing["reset"]
         c = time.thread_time()
         obs, _, term, trunc, info = vec.step(actions)

@@ -28,7 +28,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import time  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -39,6 +38,7 @@ from guardian_policy.coop.qp_layer import CooperativeQP  # noqa: E402
 from guardian_policy.envs.forest.expert import ForestExpert  # noqa: E402
 from guardian_policy.envs.forest.forest_target import ForestTargetEnv  # noqa: E402
 from guardian_policy.policies import GuardianConfig, GuardianPolicy  # noqa: E402
+from guardian_policy.utils.files import write_json  # noqa: E402
 
 RESOLUTIONS = ((144, 256), (72, 128))
 TARGET_FPS = 50.0  # frames per CPU-second at 144x256
@@ -203,8 +203,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result = {"frames": frames, "steps": steps, "control_step": control, "small_over_big_frames": ratio,
               "target_frames_per_cpu_s": TARGET_FPS, "target_met": met}
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+        write_json(args.json, result)
     return result
 
 

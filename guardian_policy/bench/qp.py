@@ -31,7 +31,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import io  # noqa: E402
-import json  # noqa: E402
 
 import numpy as np  # noqa: E402
 import proxsuite  # noqa: E402
@@ -41,6 +40,7 @@ import torch  # noqa: E402
 from guardian_policy.bench.timing import format_table, time_calls  # noqa: E402
 from guardian_policy.coop import CooperativeQP, double_integrator  # noqa: E402
 from guardian_policy.coop.solver.core import PATH_NAMES  # noqa: E402
+from guardian_policy.utils.files import write_json
 
 H, M, N = 10, 2, 4
 Y_BOUND = 0.3
@@ -299,8 +299,7 @@ def main(argv: list[str] | None = None) -> dict:
     print("B={} paths (QPStatus.path): {}".format(args.batch, ", ".join(
         f"{k} {v}" for k, v in batched["paths"].items())))
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(result, fh, indent=2)
+        write_json(args.json, result)
     return result
 
 

@@ -56,7 +56,7 @@ from guardian_policy.coop.attention_sources import GazeAttention, SaliencyAttent
 from guardian_policy.coop.qp_layer import CooperativeQP, default_qp
 from guardian_policy.coop.shared_autonomy import SharedAutonomyPolicy
 from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig, SwitchReason
-from guardian_policy.envs.spec import image_entry
+from guardian_policy.envs.spec import image_entry, made_env_id
 from guardian_policy.keys import (
     CENTER_KEY,
     DISTANCE_KEY,
@@ -105,8 +105,7 @@ class SharedAutonomyWrapper(gym.Wrapper):
         if not isinstance(env.observation_space, gym.spaces.Dict):
             raise ValueError(f"env must have a Dict observation holding the guardian's image. "
                              f"Got {env.observation_space}.")
-        env_id = getattr(getattr(env, "spec", None), "id", None)
-        observation_key = image_entry(env.observation_space, observation_key, env_id)
+        observation_key = image_entry(env.observation_space, observation_key, made_env_id(env))
         dt = float(getattr(env.unwrapped, "dt", 1.0 / env.metadata.get("render_fps", 20)))
         self.dt = dt
         self.pilot = pilot

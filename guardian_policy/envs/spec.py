@@ -210,6 +210,13 @@ def registered_envs() -> Mapping[str, EnvSpec]:
     return MappingProxyType(_SPECS)
 
 
+def made_env_id(env: Any) -> str | None:
+    """The gymnasium id ``env`` was made under (None: not made by ``gym.make``)."""
+    gym_spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
+    env_id = getattr(gym_spec, "id", None)
+    return env_id if isinstance(env_id, str) else None
+
+
 def find_env_spec(env_id: str | None) -> EnvSpec | None:
     """The registered record of ``env_id`` (a ``module:`` prefix ignored), or None; imports
     nothing."""

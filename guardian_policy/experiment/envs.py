@@ -4,8 +4,7 @@ The runner, the summary, the report and the plots name no env: what differs betw
 CanyonRun (the paper's simulation experiment), ForestTarget (its real-drone protocol,
 simulated) and a user's env is that env's registered record, looked up by the recipe's
 ``env_id`` (:func:`experiment_env`). This module adds the experiment's side of it: the
-paper's table each record names (:data:`PAPERS`) and the record fields of envs that name
-none.
+paper's table each record names (:data:`PAPERS`).
 """
 
 from __future__ import annotations
@@ -13,9 +12,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from guardian_policy.envs.spec import EnvSpec, env_spec, resolve
+from guardian_policy.envs.spec import EnvSpec, env_spec
 from guardian_policy.experiment.summary import FIELD_FIGURES, PAPER, PAPER_FIELD
-from guardian_policy.pilots.flight import info_figures
 
 PAPERS: dict[str, Mapping[str, Any]] = {"simulation": PAPER, "field": PAPER_FIELD}
 """``EnvSpec.paper`` -> the paper's numbers shown beside the results."""
@@ -40,12 +38,3 @@ def experiment_env(env_id: str) -> EnvSpec:
 def paper_of(spec: EnvSpec) -> Mapping[str, Any]:
     """The paper's numbers shown beside ``spec``'s results (empty where it names none)."""
     return PAPERS.get(spec.paper, {})
-
-
-def record_fields(spec: EnvSpec, info: Mapping[str, Any]) -> dict[str, Any]:
-    """The env's fields of an episode record from the last step's ``info``: its
-    ``record_fields``, or else the info fields the evaluators know
-    (:func:`guardian_policy.pilots.flight.info_figures`)."""
-    if spec.record_fields is None:
-        return info_figures(info)
-    return dict(resolve(spec.record_fields)(info))

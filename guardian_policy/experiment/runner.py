@@ -57,7 +57,7 @@ from guardian_policy.coop.shared_autonomy import SharedAutonomyPolicy
 from guardian_policy.coop.switch import InterventionSwitch, SwitchConfig
 from guardian_policy.envs.spec import EnvSpec
 from guardian_policy.experiment.config import ExperimentConfig
-from guardian_policy.experiment.envs import experiment_env, record_fields
+from guardian_policy.experiment.envs import experiment_env
 from guardian_policy.keys import (
     CENTER_KEY,
     DISTANCE_KEY,
@@ -71,6 +71,7 @@ from guardian_policy.keys import (
     SALIENCY_KEY,
 )
 from guardian_policy.pilots import make_pilot
+from guardian_policy.pilots.flight import Flight, Transition, episode_record, fly_lockstep
 from guardian_policy.policies.modeling_guardian import GuardianPolicy
 from guardian_policy.utils.env_ids import check_env_id
 
@@ -181,19 +182,72 @@ def guardian_share(intervention: np.ndarray, guardian_weight: float) -> np.ndarr
 
 
 class _Episode:
-    """Running figures of one flight."""
+    """The experiment's running figures of one flight, beyond the flight loop's."""
 
-    def __init__(self, seed: int, trace: bool) -> None:
-        self.seed, self.reward, self.steps = seed, 0.0, 0
+    def __init__(self, trace: bool) -> None:
         self.taking, self.share_sum, self.dev_sum, self.dev_steps = 0, 0.0, 0.0, 0
         self.onsets: list[float] = []
         self.was_on = False
         self.fallbacks = 0
-        self.info: dict = {}
-        self.done = False
         self.trace: dict[str, list] | None = (
             {"t": [], "distance": [], "intervention": [], "pilot_action": [], "applied_action": [],
              "events": []} if trace else None)
+
+
+class _CellController:
+    """A cell's pilots and its batched shared-autonomy policy as one controller of the
+    lockstep flight loop (:func:`~guardian_policy.pilots.flight.fly_lockstep`): the
+    pilots act, then the policy decides every flight's applied control at once."""
+
+    def __init__(self, policy: SharedAutonomyPolicy, pilots: list[Any], obs_key: str, image_key: str,
+                 dt: float, action_dim: int, guardian_weight: float) -> None:
+        self.policy, self.pilots, self.dt, self.action_dim = policy, pilots, dt, action_dim
+        self.guardian_weight = guardian_weight
+        self.obs_key, self.image_key = obs_key, image_key
+        self.with_pilot = pilots[0] is not None
+        self.observe = getattr(policy.gate, "observe", None)  # gates that read the env's info
+        self.td: TensorDict | None = None
+
+    def reset(self, seeds) -> None:
+        for pilot, seed in zip(self.pilots, seeds, strict=True):
+            if pilot is not None:
+                pilot.reset(int(seed))
+        n = len(seeds)
+        self.u_R = np.zeros((n, self.action_dim), np.float32)
+        self.gaze = np.zeros((n, 3), np.float32)
+        self.td = TensorDict({IS_INIT_KEY: torch.ones(n, 1, dtype=torch.bool)}, [n])
+        self.steps = 0
+        self.t = 0.0
+
+    def act(self, observations, infos, active) -> np.ndarray:
+        if self.steps > 0:
+            # the recurrent states and the switch's or gate's state, as TorchRL's step_mdp carries them
+            with torch.no_grad():
+                self.td = self.policy.carry_over(self.td)
+            self.t += self.dt
+        self.steps += 1
+        for i, pilot in enumerate(self.pilots):
+            if not active[i] or pilot is None:
+                continue
+            self.u_R[i] = np.asarray(pilot.act(observations[i], infos[i]), dtype=np.float32)
+            g = pilot.gaze(self.t)
+            self.gaze[i] = (g.x, g.y, float(g.valid))
+        td = self.td
+        td.set(self.obs_key, torch.from_numpy(np.stack([o[self.image_key] for o in observations])).float())
+        td.set("state", torch.from_numpy(np.stack([o["state"] for o in observations])).float())
+        if self.with_pilot:
+            td.set(PILOT_ACTION_KEY, torch.from_numpy(self.u_R.copy()))
+            td.set(PILOT_GAZE_KEY, torch.from_numpy(self.gaze.copy()))
+        if self.observe is not None:
+            self.observe(infos)
+        with torch.no_grad():
+            self.policy(td)
+        # what the cell's figures read of this step, once for the batch
+        self.intervention = td.get(INTERVENTION_KEY).numpy().astype(np.float64)
+        self.share = guardian_share(self.intervention, self.guardian_weight)
+        self.distance = td.get(DISTANCE_KEY).numpy()
+        self.fallback = td.get(FALLBACK_KEY).numpy()
+        return td.get("action").numpy()
 
 
 def fly_cell(cfg: ExperimentConfig, cell: Cell, models: Models | None = None,
@@ -231,100 +285,63 @@ def _fly(cfg, cell, models, envs, on_step):
     pilots = [make_pilot(cell.profile, env) for env in envs] if with_pilot else [None] * n
     policy = build_policy(cfg, cell, models, envs[0])
     dt = float(envs[0].unwrapped.dt)
-    obs, eps = [], []
-    for env, pilot, seed in zip(envs, pilots, cell.seeds, strict=True):
-        options = spec.options_for(int(seed))
-        o, info = env.reset(seed=int(seed)) if options is None else env.reset(seed=int(seed), options=options)
-        if pilot is not None:
-            pilot.reset(int(seed))
-        obs.append(o)
-        ep = _Episode(int(seed), trace=seed == cell.trace_seed)
-        ep.info = info
-        eps.append(ep)
-    m = int(envs[0].action_space.shape[0])
-    u_R = np.zeros((n, m), np.float32)
-    gaze = np.zeros((n, 3), np.float32)
-    td = TensorDict({IS_INIT_KEY: torch.ones(n, 1, dtype=torch.bool)}, [n])
-    obs_key = models.guardian.config.observation_key
-    image_key = spec.image_key
-    observe = getattr(policy.gate, "observe", None)  # gates that read the env's info
-    t = 0.0
-    with torch.no_grad():
-        while not all(e.done for e in eps):
-            for i, (ep, pilot) in enumerate(zip(eps, pilots, strict=True)):
-                if ep.done or pilot is None:
-                    continue
-                u_R[i] = np.asarray(pilot.act(obs[i], ep.info), dtype=np.float32)
-                g = pilot.gaze(t)
-                gaze[i] = (g.x, g.y, float(g.valid))
-            td.set(obs_key, torch.from_numpy(np.stack([o[image_key] for o in obs])).float())
-            td.set("state", torch.from_numpy(np.stack([o["state"] for o in obs])).float())
-            if with_pilot:
-                td.set(PILOT_ACTION_KEY, torch.from_numpy(u_R.copy()))
-                td.set(PILOT_GAZE_KEY, torch.from_numpy(gaze.copy()))
-            if observe is not None:
-                observe([ep.info for ep in eps])
-            policy(td)
-            applied = td.get("action").numpy()
-            inter = td.get(INTERVENTION_KEY).numpy().astype(np.float64)
-            share = guardian_share(inter, cfg.gating.guardian_weight)
-            dist = td.get(DISTANCE_KEY).numpy()
-            fallback = td.get(FALLBACK_KEY).numpy()
-            for i, (ep, env) in enumerate(zip(eps, envs, strict=True)):
-                if ep.done:
-                    continue
-                on = bool(share[i] >= 0.5 - 1e-9)  # the guardian holds the majority (a 0.5 blend ties)
-                if on and not ep.was_on:
-                    ep.onsets.append(t)
-                ep.was_on = on
-                ep.taking += on
-                ep.share_sum += float(share[i])
-                ep.fallbacks += bool(fallback[i]) and with_pilot
-                if with_pilot:
-                    ep.dev_sum += float(np.abs(applied[i] - u_R[i]).mean())
-                    ep.dev_steps += 1
-                caught_before = int(ep.info.get("waypoints_caught", 0))
-                o, r, term, trunc, info = env.step(applied[i])
-                obs[i], ep.info = o, info
-                ep.reward += float(r)
-                ep.steps += 1
-                ep.done = bool(term or trunc)
-                if ep.trace is not None:
-                    _trace_step(ep, t, dist[i], inter[i], u_R[i] if with_pilot else applied[i], applied[i],
-                                caught_before, bool(fallback[i]) and with_pilot)
-                    if on_step is not None:
-                        on_step(_video_step(td, i, o[image_key], inter[i], env, t, cell))
-            # the recurrent states and the switch's or gate's state, as TorchRL's step_mdp carries them
-            td = policy.carry_over(td)
-            t += dt
-    records = [_record(cell, ep, dt, spec) for ep in eps]
-    trace = next((_finish_trace(ep) for ep in eps if ep.trace is not None), None)
+    ctrl = _CellController(policy, pilots, models.guardian.config.observation_key, spec.image_key, dt,
+                           int(envs[0].action_space.shape[0]), cfg.gating.guardian_weight)
+    eps = [_Episode(trace=seed == cell.trace_seed) for seed in cell.seeds]
+
+    def keep(i: int, tr: Transition) -> None:
+        # the figures of the step the controller has just decided
+        ep = eps[i]
+        inter, share = ctrl.intervention[i], float(ctrl.share[i])
+        fallback = bool(ctrl.fallback[i]) and with_pilot
+        on = bool(share >= 0.5 - 1e-9)  # the guardian holds the majority (a 0.5 blend ties)
+        if on and not ep.was_on:
+            ep.onsets.append(ctrl.t)
+        ep.was_on = on
+        ep.taking += on
+        ep.share_sum += share
+        ep.fallbacks += fallback
+        if with_pilot:
+            ep.dev_sum += float(np.abs(tr.action - ctrl.u_R[i]).mean())
+            ep.dev_steps += 1
+        if ep.trace is not None:
+            _trace_step(ep, ctrl.t, ctrl.distance[i], inter,
+                        ctrl.u_R[i] if with_pilot else tr.action, tr.action,
+                        int(tr.info.get("waypoints_caught", 0)), tr.next_info, fallback)
+            if on_step is not None:
+                on_step(_video_step(ctrl.td, i, tr.next_observation[spec.image_key], inter, envs[i], ctrl.t, cell))
+
+    flights = fly_lockstep(ctrl, envs, cell.seeds, options=[spec.options_for(int(s)) for s in cell.seeds],
+                           on_step=keep)
+    records = [_record(cell, flight, ep, dt, spec) for flight, ep in zip(flights, eps, strict=True)]
+    trace = next((_finish_trace(ep, flight.seed) for flight, ep in zip(flights, eps, strict=True)
+                  if ep.trace is not None), None)
     return records, trace
 
 
 def _trace_step(ep: _Episode, t: float, dist: float, inter: float, u_R: np.ndarray, u: np.ndarray,
-                caught_before: int, fallback: bool) -> None:
+                caught_before: int, info: dict, fallback: bool) -> None:
     tr = ep.trace
     tr["t"].append(t)
     tr["distance"].append(float(dist))
     tr["intervention"].append(float(inter))
     tr["pilot_action"].append(np.asarray(u_R, float).copy())
     tr["applied_action"].append(np.asarray(u, float).copy())
-    if int(ep.info.get("waypoints_caught", 0)) > caught_before:
+    if int(info.get("waypoints_caught", 0)) > caught_before:
         tr["events"].append({"t": t, "kind": "waypoint"})
-    if ep.info.get("crash", False):
+    if info.get("crash", False):
         tr["events"].append({"t": t, "kind": "crash"})
-    if ep.info.get("success", False):
+    if info.get("success", False):
         tr["events"].append({"t": t, "kind": "success"})
     if fallback:
         tr["events"].append({"t": t, "kind": "fallback"})
 
 
-def _finish_trace(ep: _Episode) -> dict:
+def _finish_trace(ep: _Episode, seed: int) -> dict:
     tr = dict(ep.trace)
     for k in ("t", "distance", "intervention", "pilot_action", "applied_action"):
         tr[k] = np.asarray(tr[k], dtype=float)
-    tr["seed"] = ep.seed
+    tr["seed"] = seed
     return tr
 
 
@@ -342,29 +359,25 @@ def _video_step(td: TensorDict, i: int, image: np.ndarray, inter: float, env: An
     }
 
 
-def _record(cell: Cell, ep: _Episode, dt: float, spec: EnvSpec) -> dict:
-    info = ep.info
-    crash = bool(info.get("crash", False))
-    steps = max(ep.steps, 1)
-    rec = {
+def _record(cell: Cell, flight: Flight, ep: _Episode, dt: float, spec: EnvSpec) -> dict:
+    """The flight loop's episode record with the cell's fields before it and the
+    experiment's figures after it (:mod:`guardian_policy.experiment.results`)."""
+    base = episode_record(flight, spec)
+    steps = max(flight.steps, 1)
+    return {
         "condition": cell.condition,
         "profile": cell.profile,
-        "seed": ep.seed,
-        "round": ep.seed - cell.round0_seed,
+        "seed": flight.seed,
+        "round": flight.seed - cell.round0_seed,
         "tag": cell.tag,
         "d_f": cell.d_f,
-        "reward": ep.reward,
-        "crash": crash,
-        "crash_cause": str(info.get("crash_cause", "") or ""),
-        "steps": ep.steps,
-        "duration_s": ep.steps * dt,
-        **record_fields(spec, info),
+        **base,
+        "duration_s": flight.steps * dt,
         "intervention_rate": ep.taking / steps,
         "guardian_share": ep.share_sum / steps,
         "authority_kept": ep.dev_sum / ep.dev_steps if ep.dev_steps else math.nan,
         "pilot_fallback_steps": ep.fallbacks,
-        "crash_time_s": ep.steps * dt if crash else None,
+        "crash_time_s": flight.steps * dt if base["crash"] else None,
         "intervention_onsets_s": [round(x, 4) for x in ep.onsets],
         **{f"param_{k}": v for k, v in cell.params},
     }
-    return rec

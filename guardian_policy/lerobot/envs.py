@@ -31,6 +31,7 @@ from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from guardian_policy.data.features import quantize_image
 from guardian_policy.envs import CANYON_RUN_ID, FOREST_TARGET_ID
+from guardian_policy.envs.canyon.spec import IMAGE_KEY as CANYON_IMAGE_KEY
 
 NAMESPACE = "guardian_policy_lerobot"
 CANYON_ID = f"{NAMESPACE}/CanyonRun-v0"
@@ -102,7 +103,7 @@ def _forest_success(env: gym.Env, info: dict[str, Any], terminated: bool, trunca
 def make_canyon(**kwargs: Any) -> LeRobotObservations:
     """``guardian_policy/CanyonRun-v0`` (its keyword arguments) facing LeRobot."""
     return LeRobotObservations(gym.make(CANYON_RUN_ID, disable_env_checker=True, **kwargs).unwrapped,
-                               "raycast", _canyon_success)
+                               CANYON_IMAGE_KEY, _canyon_success)
 
 
 def make_forest(**kwargs: Any) -> LeRobotObservations:
@@ -169,7 +170,7 @@ class CanyonEnv(_GuardianEnvConfig):
 
     def __post_init__(self) -> None:
         self.features, self.features_map = _features(
-            "raycast", (self.rows, self.cols, 3), CANYON_STATE_SIZE, 2)
+            CANYON_IMAGE_KEY, (self.rows, self.cols, 3), CANYON_STATE_SIZE, 2)
 
     @property
     def gym_kwargs(self) -> dict[str, Any]:

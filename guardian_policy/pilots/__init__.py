@@ -1,9 +1,17 @@
 """Pilots: scripted, simulated-human and classic synthetic pilots, people at the stick and
-live gaze sources (liblsl is loaded only when an :class:`LSLGazeSource` is built)."""
+live gaze sources (liblsl is loaded only when an :class:`LSLGazeSource` is built), and the
+flight loop every flight goes through (:func:`fly_lockstep`, :func:`fly`)."""
 
 from guardian_policy.pilots.base import GAZE_TARGETS, GazeSample, Pilot, sanitize_gaze
 from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, SensorLimitedPilot
-from guardian_policy.pilots.flight import fly
+from guardian_policy.pilots.flight import (
+    Flight,
+    FlightStopped,
+    Transition,
+    episode_record,
+    fly,
+    fly_lockstep,
+)
 from guardian_policy.pilots.human_input import JoystickPilot, KeyboardPilot
 from guardian_policy.pilots.live_gaze import LSLGazeSource, MouseGaze
 from guardian_policy.pilots.network_pilot import NetworkPilot
@@ -21,6 +29,8 @@ from guardian_policy.pilots.simulated_human import HumanProfile, SimulatedHumanP
 
 __all__ = [
     "GAZE_TARGETS",
+    "Flight",
+    "FlightStopped",
     "GazeSample",
     "HumanProfile",
     "JoystickPilot",
@@ -35,8 +45,11 @@ __all__ = [
     "Pilot",
     "SensorLimitedPilot",
     "SimulatedHumanPilot",
+    "Transition",
+    "episode_record",
     "load_profiles",
     "fly",
+    "fly_lockstep",
     "make_expert",
     "make_intent",
     "make_pilot",

@@ -46,7 +46,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from guardian_policy.envs.spec import env_spec, resolve
+from guardian_policy.envs.spec import env_spec, made_env_id, resolve
 from guardian_policy.pilots.base import Pilot
 from guardian_policy.pilots.classic import LaggyPilot, NoisyPilot, NoopPilot, SensorLimitedPilot
 from guardian_policy.pilots.simulated_human import SimulatedHumanPilot, load_profiles
@@ -65,9 +65,8 @@ def env_timing(env: Any) -> tuple[float, tuple[float, float]]:
 
 
 def _env_id(env: Any, what: str) -> str:
-    gym_spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", None), "spec", None)
-    env_id = getattr(gym_spec, "id", None)
-    if not isinstance(env_id, str):
+    env_id = made_env_id(env)
+    if env_id is None:
         raise ValueError(f"env must be made by gymnasium.make (its spec names its id) to have {what}. "
                          f"Got {type(env).__name__} without an id.")
     return env_id

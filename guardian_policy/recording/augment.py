@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from guardian_policy.envs.canyon.spec import IMAGE_KEY as CANYON_IMAGE_KEY
 from guardian_policy.pilots import NetworkPilot
 from guardian_policy.policies import GuardianPolicy
 
@@ -115,7 +116,7 @@ class Perturber:
         action_low: np.ndarray,
         action_high: np.ndarray,
         env: object | None = None,
-        image_key: str = "raycast",
+        image_key: str = CANYON_IMAGE_KEY,
     ) -> None:
         self.config = config
         self.low = np.asarray(action_low, dtype=np.float32)

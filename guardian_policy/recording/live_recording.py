@@ -31,7 +31,8 @@ from guardian_policy.data import features as F
 from guardian_policy.data.durable import commit_episode, one_file_per_episode, repair_recording
 from guardian_policy.data.loading import open_dataset
 from guardian_policy.data.metadata import append_episode_meta, write_recording_meta
-from guardian_policy.envs.spec import find_env_spec
+from guardian_policy.envs.canyon.spec import IMAGE_KEY as CANYON_IMAGE_KEY
+from guardian_policy.envs.spec import find_env_spec, made_env_id
 
 
 class FlightRecorder:
@@ -57,7 +58,7 @@ class FlightRecorder:
         fps: int,
         *,
         pilot_name: str = "human",
-        image_key: str = "raycast",
+        image_key: str = CANYON_IMAGE_KEY,
         state_key: str | None = "state",
         task: str | None = None,
         float_copy: bool = True,
@@ -72,7 +73,7 @@ class FlightRecorder:
             raise ValueError(f"fps must be a positive integer. Got {fps}.")
         datasets.disable_progress_bars()
         self.root = Path(root)
-        env_id = getattr(getattr(env, "spec", None), "id", None)
+        env_id = made_env_id(env)
         spec = find_env_spec(env_id)
         self.env, self.pilot_name = env, pilot_name
         self.task = task if task is not None else (spec.task if spec is not None and spec.task

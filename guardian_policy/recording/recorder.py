@@ -43,6 +43,7 @@ from guardian_policy.data.metadata import (
 )
 from guardian_policy.data.video import VIDEO_BACKEND, quiet_encoder
 from guardian_policy.envs.spec import image_entry
+from guardian_policy.pilots.flight import FlightStopped, Transition, fly
 from guardian_policy.pilots.registry import make_pilot, reset_pilot
 from guardian_policy.recording.augment import Perturber
 from guardian_policy.recording.config import EnvConfig, RecordConfig
@@ -141,6 +142,33 @@ def _gaze(pilot: Any, t: float) -> np.ndarray:
     return F.gaze_vector(None if fn is None else fn(t))
 
 
+class _LabelledPilot:
+    """The recording's pilot as the flight loop sees it: it acts the applied command (the
+    pilot's label, perturbed by the augmentation or replayed from a dataset) and keeps
+    ``last`` = ``(label, perturbed, gaze)`` of that step for the frame."""
+
+    def __init__(self, pilot: Any, perturber: Perturber, fps: float) -> None:
+        self.pilot, self.perturber, self.fps = pilot, perturber, fps
+        self.replayed = getattr(pilot, "replayed", None)
+        self.step = 0
+        self.last: tuple[np.ndarray, bool, np.ndarray] | None = None
+
+    def reset(self, seed: int) -> None:
+        reset_pilot(self.pilot, seed)
+        self.perturber.reset(seed)
+        self.step = 0
+
+    def act(self, obs: Any, info: dict) -> np.ndarray:
+        label = np.asarray(self.pilot.act(obs, info), dtype=np.float32)
+        if self.replayed is not None:  # a dataset replay knows what was flown
+            applied, perturbed = self.replayed()
+        else:
+            applied, perturbed = self.perturber(self.step, label, obs, info)
+        self.last = (label, perturbed, _gaze(self.pilot, self.step / self.fps))
+        self.step += 1
+        return applied
+
+
 class Recorder:
     """Flies ``pilot`` in ``env`` and writes each completed episode to ``dataset``.
 
@@ -207,57 +235,39 @@ class Recorder:
         partial episode is then dropped)."""
         env, pilot, ds = self.env, self.pilot, self.dataset
         options = reset_options(self.cfg, seed)
-        obs, info = env.reset(seed=seed, options=options)
-        reset_pilot(pilot, seed)
-        self.perturber.reset(seed)
+        labelled = _LabelledPilot(pilot, self.perturber, self.fps)
         cap = self.cfg.max_steps
-        replayed = getattr(pilot, "replayed", None)
-        step, ret, caught_total = 0, 0.0, int(info.get("waypoints_caught", 0))
-        while True:
-            if stop.requested:
-                return None
-            label = np.asarray(pilot.act(obs, info), dtype=np.float32)
-            if replayed is not None:  # a dataset replay knows what was flown
-                applied, perturbed = replayed()
-            else:
-                applied, perturbed = self.perturber(step, label, obs, info)
-            gaze = _gaze(pilot, step / self.fps)
-            next_obs, reward, terminated, truncated, next_info = env.step(applied)
-            caught_now = int(next_info.get("waypoints_caught", caught_total))
-            step += 1
-            done = bool(terminated or truncated or (cap is not None and step >= cap))
-            ds.add_frame(
-                self._frame(
-                    obs,
-                    label,
-                    applied,
-                    perturbed,
-                    float(reward),
-                    done,
-                    next_info,
-                    caught_now > caught_total,
-                    gaze,
-                )
-            )
-            ret += float(reward)
-            caught_total = caught_now
-            obs, info = next_obs, next_info
-            if done:
-                break
+        caught, last_info = [0], [{}]
+
+        def add(t: Transition) -> None:
+            if t.step == 0:
+                caught[0] = int(t.info.get("waypoints_caught", 0))  # the reset's count
+            caught_now = int(t.next_info.get("waypoints_caught", caught[0]))
+            done = t.terminated or t.truncated or (cap is not None and t.step + 1 >= cap)
+            label, perturbed, gaze = labelled.last
+            ds.add_frame(self._frame(t.observation, label, t.action, perturbed, t.reward, done, t.next_info,
+                                     caught_now > caught[0], gaze))
+            caught[0], last_info[0] = caught_now, t.next_info
+
+        try:
+            record, _ = fly(labelled, env, seed, options=options, max_steps=cap,
+                            should_stop=lambda: stop.requested, on_step=add)
+        except FlightStopped:
+            return None
         if callable(getattr(pilot, "check_complete", None)):
             pilot.check_complete()  # a replay that ends early has departed from its source
         ds.save_episode()
         index = ds.meta.total_episodes - 1
-        record = {
+        meta = {
             "episode_index": index,
             "seed": int(seed),
-            "length": step,
-            "crash": bool(info.get("crash", False)),
-            "crash_cause": str(info.get("crash_cause", "")),
-            "success": bool(info.get("success", False)),
-            "waypoints_caught": caught_total,
+            "length": record["steps"],
+            "crash": record["crash"],
+            "crash_cause": record["crash_cause"],
+            "success": bool(last_info[0].get("success", False)),
+            "waypoints_caught": caught[0],
             "options": options,
-            "return": ret,
+            "return": record["reward"],
             "pilot": dataclasses.asdict(self.cfg.pilot),
             "env": dataclasses.asdict(self.cfg.env),
             "augment": dataclasses.asdict(self.cfg.augment),
@@ -265,12 +275,12 @@ class Recorder:
         }
         # our line first: a kill before the commit leaves one line too many, which the
         # repair drops; the other order would leave a committed episode without its line
-        append_episode_meta(ds.root, record)
+        append_episode_meta(ds.root, meta)
         commit_episode(ds)
         self.episodes += 1
-        self.frames += step
-        self.crashes += int(record["crash"])
-        return record
+        self.frames += record["steps"]
+        self.crashes += int(meta["crash"])
+        return meta
 
     def run(self, seeds: Sequence[int]) -> RecordSummary:
         """Record one episode per seed; stop cleanly on SIGINT / SIGTERM."""

@@ -28,6 +28,7 @@ import numpy as np
 from guardian_policy.data import features as F
 from guardian_policy.data.loading import open_dataset, read_columns, read_image_column
 from guardian_policy.data.metadata import read_episode_meta
+from guardian_policy.pilots.flight import Transition, fly
 from guardian_policy.recording.config import EnvConfig
 from guardian_policy.recording.recorder import make_env
 
@@ -59,21 +60,26 @@ def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bo
     recorded = read_image_column(ds, obs_feature)
     recorded = recorded / np.float32(255.0) if recorded.dtype == np.uint8 else recorded
 
+    actions = cols[applied_key]
+    errors = {"image": 0.0, "state": 0.0}
+    ends: list[int] = []
+
+    def compare(t: Transition) -> None:
+        errors["image"] = max(errors["image"], float(np.abs(t.observation[image_key] - recorded[t.step]).max()))
+        if state_key is not None:
+            state = np.abs(t.observation[state_key] - cols[F.STATE][t.step]).max()
+            errors["state"] = max(errors["state"], float(state))
+        if t.terminated or t.truncated:
+            ends.append(t.step)
+
     env = make_env(EnvConfig(**m["env"]))
     try:
-        obs, _ = env.reset(seed=m["seed"], options=m.get("options"))
-        img_err = state_err = 0.0
-        ended_at = None
-        for k, action in enumerate(cols[applied_key]):
-            img_err = max(img_err, float(np.abs(obs[image_key] - recorded[k]).max()))
-            if state_key is not None:
-                state_err = max(state_err, float(np.abs(obs[state_key] - cols[F.STATE][k]).max()))
-            obs, _, term, trunc, _ = env.step(action)
-            if term or trunc:
-                ended_at = k
-                break
+        fly(_Playback(actions), env, m["seed"], options=m.get("options"), max_steps=len(actions),
+            on_step=compare)
     finally:
         env.close()
+    img_err, state_err = errors["image"], errors["state"]
+    ended_at = ends[0] if ends else None
     n = len(cols["frame_index"])
     last = n - 1
     same_end = ended_at == last or (ended_at is None and m.get("max_steps") == n)
@@ -83,6 +89,20 @@ def replay_episode(root: str | Path, episode: int) -> dict[str, float | int | bo
         "max_state_error": state_err,
         "same_end": bool(same_end),
     }
+
+
+class _Playback:
+    """Acts the recorded applied actions in order (:func:`replay_episode`'s pilot)."""
+
+    def __init__(self, actions: np.ndarray) -> None:
+        self.actions, self.k = actions, 0
+
+    def reset(self, seed: int) -> None:
+        self.k = 0
+
+    def act(self, obs: Any, info: dict) -> np.ndarray:
+        self.k += 1
+        return self.actions[self.k - 1]
 
 
 class ReplayPilot:

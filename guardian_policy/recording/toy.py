@@ -38,6 +38,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from guardian_policy.pilots.base import GazeSample
 from guardian_policy.recording.config import DatasetConfig, EnvConfig, PilotConfig, RecordConfig
 
 _ID = "guardian_policy/ToyImage-v0"
@@ -137,8 +138,8 @@ class ToyPilot:
         a = -self.gain * np.array([y, z]) + self.noise * self.rng.standard_normal(2)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
-    def gaze(self, t: float) -> tuple[float, float, float, bool]:
-        return t, self._last[0], self._last[1], True
+    def gaze(self, t: float) -> GazeSample:
+        return GazeSample(t, self._last[0], self._last[1], True)
 
 
 if _ID not in gym.registry:

@@ -27,6 +27,7 @@ import torch
 from guardian_policy.coop.linear_models import MODELS_DIR, LinearModel, fit_linear_model
 from guardian_policy.envs.canyon.spec import CANYON_RUN_ID
 from guardian_policy.pilots import make_expert
+from guardian_policy.pilots.flight import Transition, fly
 from guardian_policy.sysid import identification
 
 MODEL_PATH = MODELS_DIR / "fixed_wing_f16.json"
@@ -41,32 +42,52 @@ def fixed_wing_state(observation: dict, info: dict) -> np.ndarray:
                      info["velocity"][2]], dtype=np.float64)
 
 
+class _ExcitedExpert:
+    """The expert plus a random binary sequence of +-``excitation`` on each stick, held for
+    5-15 steps, drawn from the flight's seed; ``inputs`` keeps the applied float64 sticks."""
+
+    def __init__(self, expert, excitation: float) -> None:
+        self.expert, self.excitation = expert, excitation
+        self.inputs: list[np.ndarray] = []
+
+    def reset(self, seed: int) -> None:
+        self.expert.reset(seed)
+        self.rng = np.random.default_rng(seed)
+        self.hold, self.offset = 0, np.zeros(2)
+        self.inputs = []
+
+    def act(self, observation: dict, info: dict) -> np.ndarray:
+        if self.hold <= 0:
+            self.offset = self.excitation * self.rng.choice([-1.0, 1.0], 2)
+            self.hold = int(self.rng.integers(5, 16))
+        self.hold -= 1
+        u = np.clip(np.asarray(self.expert.act(observation, info), dtype=np.float64) + self.offset, -1.0, 1.0)
+        self.inputs.append(u)
+        return u.astype(np.float32)
+
+
+def _flight_states(pilot: _ExcitedExpert, env: gym.Env, seed: int) -> np.ndarray:
+    """The model's states ``(T + 1, 4)`` along one excited flight from world ``seed``."""
+    states: list[np.ndarray] = []
+
+    def log(t: Transition) -> None:
+        if t.step == 0:
+            states.append(fixed_wing_state(t.observation, t.info))
+        states.append(fixed_wing_state(t.next_observation, t.next_info))
+
+    fly(pilot, env, seed, on_step=log)
+    return np.array(states)
+
+
 def log_transitions(seeds: list[int], excitation: float = 0.25, env_kwargs: dict | None = None
                     ) -> dict[str, np.ndarray]:
     """Fly and log ``x``, ``u``, ``x_next`` (N, .) and whole episodes for horizon checks."""
-    import guardian_policy.envs  # noqa: F401
     env = gym.make(CANYON_RUN_ID, **{"obstacles": False, **(env_kwargs or {})})
-    expert = make_expert(env)
+    pilot = _ExcitedExpert(make_expert(env), excitation)
     xs, us, xn, episodes = [], [], [], []
     for seed in seeds:
-        rng = np.random.default_rng(seed)
-        obs, info = env.reset(seed=seed)
-        expert.reset(seed)
-        hold, offset = 0, np.zeros(2)
-        ep_x, ep_u = [fixed_wing_state(obs, info)], []
-        done = False
-        while not done:
-            if hold <= 0:
-                offset = excitation * rng.choice([-1.0, 1.0], 2)
-                hold = int(rng.integers(5, 16))
-            hold -= 1
-            u = np.clip(np.asarray(expert.act(obs, info), dtype=np.float64) + offset, -1.0, 1.0)
-            obs, _, terminated, truncated, info = env.step(u.astype(np.float32))
-            done = terminated or truncated
-            ep_u.append(u)
-            ep_x.append(fixed_wing_state(obs, info))
-        ep_x = np.array(ep_x)
-        ep_u = np.array(ep_u)
+        ep_x = _flight_states(pilot, env, seed)
+        ep_u = np.array(pilot.inputs)
         xs.append(ep_x[:-1])
         us.append(ep_u)
         xn.append(ep_x[1:])

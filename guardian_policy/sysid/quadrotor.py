@@ -71,6 +71,8 @@ import torch
 
 from guardian_policy.coop.linear_models import MODELS_DIR, LinearModel, fit_linear_model
 from guardian_policy.envs.forest.spec import FOREST_TARGET_ID
+from guardian_policy.pilots.flight import Transition
+from guardian_policy.pilots.flight import fly as fly_commands
 from guardian_policy.sysid import identification
 
 MODEL_PATH = MODELS_DIR / "quadrotor_hummingbird.json"
@@ -91,6 +93,31 @@ def quadrotor_state(observation: dict) -> np.ndarray:
     return np.array([0.0, 0.0, s[2], s[3], s[4], s[5], 0.0, s[6], s[7]])
 
 
+class _RandomCommands:
+    """Random piecewise-constant commands (step 1 of the procedure), drawn from the
+    flight's seed; ``inputs`` keeps the applied float64 commands."""
+
+    def reset(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.hold = np.zeros(4, dtype=int)
+        self.u = np.zeros(4)
+        self.inputs: list[np.ndarray] = []
+
+    def act(self, observation: dict, info: dict) -> np.ndarray:
+        rng, u, hold = self.rng, self.u, self.hold
+        for i in np.flatnonzero(hold <= 0):
+            u[i] = 0.0 if rng.random() < 0.2 else rng.uniform(-1.0, 1.0)
+            hold[i] = rng.integers(3, 16)
+        z = info["position"][2]
+        lo, hi = HEIGHT_BAND
+        if (z < lo and u[2] <= 0.0) or (z > hi and u[2] >= 0.0):
+            u[2] = (1.0 if z < lo else -1.0) * rng.uniform(0.2, 1.0)
+            hold[2] = rng.integers(3, 16)
+        hold -= 1
+        self.inputs.append(u.copy())
+        return u.astype(np.float32)
+
+
 def fly(env, seed: int, max_time: float = 30.0) -> dict[str, np.ndarray]:
     """One flight of ForestTarget ``env`` under random piecewise-constant commands.
 
@@ -99,30 +126,19 @@ def fly(env, seed: int, max_time: float = 30.0) -> dict[str, np.ndarray]:
         ``(T + 1, 3)`` (roll, pitch, yaw) and ``action`` ``(T, 4)``; a crash's last step
         is not in it.
     """
-    rng = np.random.default_rng(seed)
-    obs, info = env.reset(seed=seed)
-    log = {"position": [info["position"]], "velocity": [info["velocity"]],
-           "attitude": [info["attitude"]], "action": []}
-    hold = np.zeros(4, dtype=int)
-    u = np.zeros(4)
-    lo, hi = HEIGHT_BAND
-    for _ in range(int(round(max_time / env.unwrapped.dt))):
-        for i in np.flatnonzero(hold <= 0):
-            u[i] = 0.0 if rng.random() < 0.2 else rng.uniform(-1.0, 1.0)
-            hold[i] = rng.integers(3, 16)
-        z = info["position"][2]
-        if (z < lo and u[2] <= 0.0) or (z > hi and u[2] >= 0.0):
-            u[2] = (1.0 if z < lo else -1.0) * rng.uniform(0.2, 1.0)
-            hold[2] = rng.integers(3, 16)
-        hold -= 1
-        obs, _, terminated, truncated, info = env.step(u.astype(np.float32))
-        if info["crash"]:
-            break
-        for key in ("position", "velocity", "attitude"):
-            log[key].append(info[key])
-        log["action"].append(u.copy())
-        if terminated or truncated:
-            break
+    commands = _RandomCommands()
+    log: dict[str, list] = {"position": [], "velocity": [], "attitude": []}
+
+    def keep(t: Transition) -> None:
+        if t.step == 0:
+            for key in log:
+                log[key].append(t.info[key])
+        if not t.next_info["crash"]:
+            for key in log:
+                log[key].append(t.next_info[key])
+
+    fly_commands(commands, env, seed, max_steps=int(round(max_time / env.unwrapped.dt)), on_step=keep)
+    log["action"] = commands.inputs[:len(log["position"]) - 1]
     return {k: np.array(v, dtype=np.float64) for k, v in log.items()}
 
 

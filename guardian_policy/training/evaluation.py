@@ -60,6 +60,7 @@ from guardian_policy.policies.modeling_guardian import resolve_pretrained
 from guardian_policy.training.config import parse_config
 from guardian_policy.training.finetune_config import FINETUNE_SECTION, parse_finetune_config
 from guardian_policy.utils.env_ids import check_env_id
+from guardian_policy.utils.files import write_json
 from guardian_policy.utils.machine import kernel_fingerprint
 from guardian_policy.utils.stats import wilson_interval
 
@@ -335,8 +336,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(f"{args.policy}: {format_figures(out)} on seeds {seeds.start}..{seeds.stop - 1} "
           f"({out['wall_s']:.0f} s)")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+        write_json(args.json, out)
     return out
 
 

@@ -98,3 +98,9 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     os.replace(tmp, path)
     fsync_path(path.parent)
     return path
+
+
+def write_json(path: str | Path, obj: Any, *, default: Any = None) -> Path:
+    """Write ``obj`` as indented JSON to ``path`` atomically (:func:`atomic_write_text`);
+    ``default`` as :func:`json.dumps` takes it, for values JSON has no form for."""
+    return atomic_write_text(path, json.dumps(obj, indent=2, default=default) + "\n")

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import time
 from typing import Any
 
@@ -29,6 +28,7 @@ from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
 from guardian_policy.envs.canyon.expert import CanyonExpert
 from guardian_policy.pilots.classic import SensorLimitedPilot
 from guardian_policy.pilots.flight import fly
+from guardian_policy.utils.files import write_json
 
 OBSTACLE_KEYS = ("obstacle_kind", "obstacle_position", "obstacle_distance", "obstacle_boxes",
                  "obstacle_num_boxes")
@@ -104,8 +104,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(f"reward            {res['mean_reward']:.3f} +- {res['std_reward']:.3f}")
     print(f"steps / episode   {res['mean_steps']:.0f}   wall {res['wall_s']:.1f} s")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=1)
+        write_json(args.json, res)
     return res
 
 

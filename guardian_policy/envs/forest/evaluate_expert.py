@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import time
 from typing import Any
 
@@ -24,6 +23,7 @@ from tqdm import tqdm
 from guardian_policy.envs.forest.expert import ForestExpert
 from guardian_policy.envs.forest.forest_target import ForestTargetEnv
 from guardian_policy.pilots.flight import Transition, fly
+from guardian_policy.utils.files import write_json
 
 
 def fly_expert(env: Any, expert: Any, seed: int, start: int,
@@ -118,8 +118,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             print(f"  seed {r['seed']} start {r['start']} ({r['season']}): "
                   f"{r['crash_cause'] or 'timeout'} at t={r['time']:.1f} s")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=1)
+        write_json(args.json, res)
     return res
 
 
