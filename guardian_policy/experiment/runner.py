@@ -35,7 +35,7 @@ fields, the time to collision) comes from the env's
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -208,7 +208,7 @@ class _CellController:
         self.observe = getattr(policy.gate, "observe", None)  # gates that read the env's info
         self.td: TensorDict | None = None
 
-    def reset(self, seeds) -> None:
+    def reset(self, seeds: Sequence[int]) -> None:
         for pilot, seed in zip(self.pilots, seeds, strict=True):
             if pilot is not None:
                 pilot.reset(int(seed))
@@ -219,7 +219,7 @@ class _CellController:
         self.steps = 0
         self.t = 0.0
 
-    def act(self, observations, infos, active) -> np.ndarray:
+    def act(self, observations: list[Any], infos: list[dict], active: np.ndarray) -> np.ndarray:
         if self.steps > 0:
             # the recurrent states and the switch's or gate's state, as TorchRL's step_mdp carries them
             with torch.no_grad():
