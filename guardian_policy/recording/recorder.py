@@ -237,7 +237,7 @@ class Recorder:
         options = reset_options(self.cfg, seed)
         labelled = _LabelledPilot(pilot, self.perturber, self.fps)
         cap = self.cfg.max_steps
-        caught, last_info = [0], [{}]
+        caught = [0]
 
         def add(t: Transition) -> None:
             if t.step == 0:
@@ -247,7 +247,7 @@ class Recorder:
             label, perturbed, gaze = labelled.last
             ds.add_frame(self._frame(t.observation, label, t.action, perturbed, t.reward, done, t.next_info,
                                      caught_now > caught[0], gaze))
-            caught[0], last_info[0] = caught_now, t.next_info
+            caught[0] = caught_now
 
         try:
             record, _ = fly(labelled, env, seed, options=options, max_steps=cap,
@@ -264,7 +264,7 @@ class Recorder:
             "length": record["steps"],
             "crash": record["crash"],
             "crash_cause": record["crash_cause"],
-            "success": bool(last_info[0].get("success", False)),
+            "success": bool(record.get("success", False)),
             "waypoints_caught": caught[0],
             "options": options,
             "return": record["reward"],
