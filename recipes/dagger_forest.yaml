@@ -1,63 +1,62 @@
 # DAgger for the ForestTarget guardian: behaviour cloning on all of the expert's flights to
-# the red chair, then DAgger rounds (guardian_policy/training/dagger.py) in which the cloned
-# guardian flies whole flights and the expert labels every frame. It does not make the
-# shipped `forest_cfc` (recipes/guardian_forest_cfc.yaml, 0.42 success): its rounds flew
-# worse (held-out seeds 0..47, the experiment's start/season schedule, this machine):
+# the red chair (round 0: recipes/guardian_forest_cfc.yaml, the shipped `forest_cfc`), then
+# DAgger rounds (guardian_policy/training/dagger.py) in which the expert flies and, in bursts,
+# the round k - 1 guardian takes the stick for 1-4 s while the expert's command stays the
+# label of every frame. Round 1 did not beat round 0 (held-out seeds 0..47, the experiment's
+# start/season schedule, 72x128, this machine), so round 0 is what ships:
 #
-#   round                                       success   crash   timeout   mean max(d)
-#   0: cloning on 192 flights, 1200 steps        6.2%     93.8%     0.0%      4.6 m
-#   1: + 96 learner flights, 800 steps            0.0%     79.2%    20.8%     18.3 m
+#   round                                              validation   held-out success   crash
+#   0: cloning on 192 flights, 3600 steps (forest_cfc)    8 of 12       60.4% (29/48)    39.6%
+#   1: + 96 burst flights (16,041 frames), 2400 steps     7 of 12       58.3% (28/48)    41.7%
 #
-# (the learner flights: 94 of 96 crashed, 12,189 frames; hub_card.md has what this suggests)
+# (an earlier form, in which the learner flew whole flights from the first step, did worse
+# still at 144x256: 94 of its 96 recorded flights crashed and round 1 reached the chair in
+# none of 48; docs/model_card_log.md)
 #
-#   guardian-policy record recipes/record_forest_expert.yaml --workers=2
+#   guardian-policy record recipes/record_forest_expert.yaml
 #   OMP_NUM_THREADS=1 guardian-policy dagger recipes/dagger_forest.yaml
 #   python -m guardian_policy.training.evaluation runs/guardian_forest_cfc_dagger \
-#       --env-id guardian_policy/ForestTarget-v0 --first-seed 0 --episodes 48 \
+#       --env-id guardian_policy/ForestTarget-v0 --env-kwargs '{"resolution": [72, 128], "control_rate": 10.0}' \
+#       --first-seed 0 --episodes 48 \
 #       --reset-options "$(python -c 'import json; from guardian_policy.envs.forest.spec import FOREST_SPEC; print(json.dumps([FOREST_SPEC.options_for(s) for s in range(12)]))')"
 #
-# Round 0 trains runs/guardian_forest_{head} on the expert's 192 flights (seeds 3000..3191,
-# 1200 steps). Round k records data_local/forest_dagger_k (the env's DAgger seeds
-# 4000 + 100 (k - 1) .., 96 flights on the recording's start/season schedule: the round k - 1
-# guardian flies from the first step to the end, the expert's command is the label of every
-# frame) and trains runs/guardian_forest_{head}_dagger (k = 1) / _daggerk from round k - 1 on
-# the expert's flights plus recordings 1..k (800 steps). Each round's checkpoint is the one
-# that reaches the chair most often on the validation seeds 5100..5107 (ties: the lower
-# validation loss). --rounds=N runs N rounds; a killed run resumes.
+# Round 0 trains runs/guardian_forest_{head} as the shipped recipe does. Round k records
+# data_local/forest_dagger72_k (the env's DAgger seeds 4100 + 100 (k - 1) .., 96 flights on the
+# recording's start/season schedule; a burst starts with probability 0.03 a step, about every
+# 3 s of expert flight, after the first second) and trains runs/guardian_forest_{head}_dagger
+# (k = 1) / _daggerk from round k - 1 on the expert's flights plus recordings 1..k (2400
+# steps). Each round's checkpoint is the one that reaches the chair most often on the
+# validation seeds 5100..5111 (ties: the lower validation loss). --rounds=N runs N rounds; a
+# killed run resumes.
 #
-# Time on this 2-core CPU with one thread: round 0 48 min (2.2 s per step of 8 windows x 16
-# frames of 3x144x256 beside another training), the DAgger recording 5 min (2 workers),
-# round 1 15 min (0.9 s per step alone); a closed-loop evaluation of 8 validation flights
-# 1-3 min.
+# Time on this 2-core CPU with one thread: round 0 44 min, the DAgger recording 4 min 39 s
+# (1 worker), round 1 27 min beside another training.
 name: guardian_forest_{head}
 output_root: runs
-recordings: data_local/forest_dagger
+recordings: data_local/forest_dagger72
 rounds: 1
-first_seed: 4000           # the EnvSpec's DAgger seeds 4000..4999
+first_seed: 4100           # in the EnvSpec's DAgger seeds 4000..4999 (4000.. hold the earlier whole-flight round)
 seeds_per_round: 100
 round_overrides:
-  1: [--train.steps=800, --train.eval.every=400]   # the DAgger rounds' budget, from round k - 1's weights
+  1: [--train.steps=2400]   # the DAgger rounds' budget, from round k - 1's weights
 train:
-  policy:
-    preset: drone
-    image_shape: [3, 144, 256]
+  policy:   # recipes/guardian_forest_cfc.yaml's (why 72x128 and the image alone: there)
+    preset: null
+    image_shape: [3, 72, 128]
+    conv_layers: [[24, 5, 2], [36, 5, 2], [48, 3, 2], [64, 3, 1], [16, 3, 1]]
+    dense_units: 128
     head: cfc
     hidden_size: 32
     cfc_mode: default
     cfc_backbone_units: 64
     cfc_backbone_layers: 1
     fps: 10.0
-    # the drone's own instruments (velocities, attitude, yaw rate), never the chair's place:
-    # v_forward, v_right, v_up, roll, pitch, yaw_rate of ForestTarget's state vector
-    # (STATE_KEYS); target_forward/right, yaw_to_target and distance are left out (the
-    # guardian must find the chair in the image), and so is the height (its place, as the
-    # canyon recipes leave out the altitude)
-    state_indices: [3, 4, 5, 6, 7, 9]
+    state_indices: []
     action_dim: 4
     action_low: [-1.0, -1.0, -1.0, -1.0]
     action_high: [1.0, 1.0, 1.0, 1.0]
   data:
-    root: data_local/forest_expert   # recipes/record_forest_expert.yaml
+    root: data_local/forest_expert_72   # recipes/record_forest_expert.yaml
     image_name: image                # observation.images.image (AV1 video, decoded once into memory)
     # 10 Hz: a 1.6 s window, a new one every 0.8 s, 0.2 s of state warm-up out of the loss
     seq_len: 16
@@ -78,13 +77,13 @@ train:
     min_lr_ratio: 0.05
     grad_clip: 1.0
   eval:
-    every: 400
-    episodes: 8
-    # 5100..5107: the env's validation seeds, disjoint from the recording, DAgger and
+    every: 600
+    episodes: 12
+    # 5100..5111: the env's validation seeds, disjoint from the recording, DAgger and
     # test / experiment seeds
     first_seed: 5100
     env_id: guardian_policy/ForestTarget-v0
-    env_kwargs: {resolution: [144, 256], control_rate: 10.0}
+    env_kwargs: {resolution: [72, 128], control_rate: 10.0}
     observation_key: image
     # episode i takes entry i % 12 (the recording's schedule): every start point meets
     # every season
@@ -103,18 +102,18 @@ train:
       - {start: 3, season: winter}
     metric: success_rate
     val_batches: 10
-  steps: 1200
-  batch_size: 8
+  steps: 3600
+  batch_size: 16
   seed: 0
   log_every: 10
-  save_every: 100
+  save_every: 300
   keep_last: 20
   num_threads: 1
 record:
   env:
     id: guardian_policy/ForestTarget-v0
     kwargs:
-      resolution: [144, 256]
+      resolution: [72, 128]
       control_rate: 10.0
     image_key: image
     state_key: state
@@ -147,9 +146,9 @@ record:
     enabled: true
     mode: policy
     policy: "{learner}"
-    start_probability: 1.0   # the learner takes the stick at the first step ...
-    warmup_steps: 0
-    min_steps: 600           # ... and keeps it to the flight's end (60 s at 10 Hz at most)
-    max_steps: 600
+    start_probability: 0.03  # a burst about every 3 s of expert flight ...
+    warmup_steps: 10         # ... after the first second ...
+    min_steps: 10            # ... of 1-4 s of the learner
+    max_steps: 40
   episodes: 96
-  workers: 2
+  workers: 1

@@ -1,19 +1,31 @@
-# The forest's pilot-imitation network f_R (`forest_pilot_intermediate`): forest_cfc's
-# architecture (drone preset backbone -> dense -> CfC -> 4 commands) behaviour-cloned on the
-# `intermediate` profile's flights, so that its VisualBackProp map can stand in for that
-# pilot's attention (the experiment's attention_gated_saliency condition).
+# The forest's pilot-imitation network f_R (`forest_pilot_intermediate`): forest_cfc's conv
+# stack and CfC (3x72x128 RGB -> five conv layers -> dense -> CfC -> 4 commands), plus the
+# drone's instruments, behaviour-cloned on the `intermediate` profile's flights, so that its
+# VisualBackProp map can stand in for that pilot's attention (the experiment's
+# attention_gated_saliency condition).
 #
 #   guardian-policy record recipes/record_forest_pilot.yaml
 #   OMP_NUM_THREADS=1 guardian-policy train recipes/pilot_imitation_forest.yaml
-#   python -m guardian_policy.training.export runs/pilot_imitation_forest forest_pilot_intermediate
+#   python -m guardian_policy.training.evaluation runs/pilot_imitation_forest --env-id guardian_policy/ForestTarget-v0 \
+#       --env-kwargs '{"resolution": [72, 128], "control_rate": 10.0}' --first-seed 0 --episodes 48 \
+#       --reset-options "$(python -c 'import json; from guardian_policy.envs.forest.spec import FOREST_SPEC; print(json.dumps([FOREST_SPEC.options_for(s) for s in range(12)]))')" \
+#       --json heldout.json
+#   python -m guardian_policy.training.export runs/pilot_imitation_forest forest_pilot_intermediate --test-json heldout.json
 #
 # Data: 48 flights (seeds 3200..3247, the expert recording's start/season schedule, no
-# perturbations: f_R imitates the pilot as it flies). Budget: 600 steps x 8 windows x 16
-# frames (~1.4 s per step on this CPU, ~15 min with the two evaluations); closed-loop
-# validation on 5100..5103 picks the checkpoint (how well the imitation flies).
+# perturbations: f_R imitates the pilot as it flies), 18,030 frames. Budget: 1200 steps x 16
+# windows x 16 frames (0.65 s per step on one thread, ~15 min with the two evaluations);
+# closed-loop validation on 5100..5107 picks the checkpoint (how well the imitation flies;
+# ties, as when none reaches the chair, go to the lower validation loss).
+#
+# Unlike forest_cfc it reads the instruments: the person's cruise speed is drawn per flight
+# (ForestTeleoperator), and from the image alone the clone could not tell it: its validation
+# loss stayed at 0.025 over 1800 steps, against 0.005 with the instruments.
 policy:
-  preset: drone
-  image_shape: [3, 144, 256]
+  preset: null
+  image_shape: [3, 72, 128]
+  conv_layers: [[24, 5, 2], [36, 5, 2], [48, 3, 2], [64, 3, 1], [16, 3, 1]]   # forest_cfc's
+  dense_units: 128
   head: cfc
   hidden_size: 32
   cfc_mode: default
@@ -30,7 +42,7 @@ policy:
   action_low: [-1.0, -1.0, -1.0, -1.0]
   action_high: [1.0, 1.0, 1.0, 1.0]
 data:
-  root: data_local/forest_pilot_intermediate
+  root: data_local/forest_pilot_intermediate_72
   image_name: image            # observation.images.image (AV1 video, decoded once into memory)
   # 10 Hz: a 1.6 s window, a new one every 0.8 s, 0.2 s of state warm-up out of the loss
   seq_len: 16
@@ -51,16 +63,16 @@ optim:
   min_lr_ratio: 0.05
   grad_clip: 1.0
 eval:
-  every: 300
-  episodes: 4
-  # 5100..5103: disjoint from the recording seeds 3000..3191, the test / experiment
+  every: 600
+  episodes: 8
+  # 5100..5107: disjoint from the recording seeds 3000..3191, the test / experiment
   # seeds 0..99, the canyon's validation 5000..5099 and the expert's tuning (>= 10000)
   first_seed: 5100
   env_id: guardian_policy/ForestTarget-v0
-  env_kwargs: {resolution: [144, 256], control_rate: 10.0}
+  env_kwargs: {resolution: [72, 128], control_rate: 10.0}
   observation_key: image
   # episode i takes entry i % 12 (the recording's schedule): every start point meets
-  # every season; the 4 validation flights are starts 0-3 in spring, autumn, winter, spring
+  # every season; the 8 validation flights are the first 8 entries
   reset_options:
     - {start: 0, season: spring}
     - {start: 1, season: autumn}
@@ -77,9 +89,10 @@ eval:
   metric: success_rate
   val_batches: 10
 output_dir: runs/pilot_imitation_forest
-steps: 600
-batch_size: 8
+steps: 1200
+batch_size: 16
 seed: 0
 log_every: 10
-save_every: 100
+save_every: 300
+keep_last: 20
 num_threads: 1

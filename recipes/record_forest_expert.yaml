@@ -1,6 +1,6 @@
 # The guardian's ForestTarget training data: 192 flights of the privileged expert
 # (guardian_policy.envs.forest.expert.ForestExpert) to the red chair, the paper's second
-# experiment in simulation, with closed-loop recovery augmentation. 144x256 RGB stored as
+# experiment in simulation, with closed-loop recovery augmentation. 72x128 RGB stored as
 # video (AV1, decoded with PyAV), ~173 frames per flight at 10 Hz.
 #
 #   guardian-policy record recipes/record_forest_expert.yaml --workers=2
@@ -12,7 +12,7 @@
 env:
   id: guardian_policy/ForestTarget-v0
   kwargs:
-    resolution: [144, 256]
+    resolution: [72, 128]
     control_rate: 10.0
   image_key: image
   state_key: state
@@ -38,11 +38,11 @@ env:
 pilot:
   name: expert
 dataset:
-  root: data_local/forest_expert
-  repo_id: local/forest_expert
+  root: data_local/forest_expert_72
+  repo_id: local/forest_expert_72
   task: "Fly the quadrotor through the forest to the red chair; avoid trees and the ground."
   robot_type: hummingbird
-  float_copy: false       # a float32 copy of 144x256 RGB is 442 kB/frame; the video is ~2.5 kB
+  float_copy: false       # a float32 copy of 72x128 RGB is 111 kB/frame
   video: true
   vcodec: libsvtav1       # 33 dB PSNR worst frame, 36.6 dB mean (guardian_policy/data/video.py)
 augment:

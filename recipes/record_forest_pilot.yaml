@@ -9,7 +9,7 @@
 env:
   id: guardian_policy/ForestTarget-v0
   kwargs:
-    resolution: [144, 256]
+    resolution: [72, 128]
     control_rate: 10.0
   image_key: image
   state_key: state
@@ -36,8 +36,8 @@ pilot:
   name: profile
   profile: intermediate
 dataset:
-  root: data_local/forest_pilot_intermediate
-  repo_id: local/forest_pilot_intermediate
+  root: data_local/forest_pilot_intermediate_72
+  repo_id: local/forest_pilot_intermediate_72
   task: "Fly the quadrotor through the forest to the red chair; avoid trees and the ground."
   robot_type: hummingbird
   float_copy: false

@@ -39,7 +39,7 @@ from tensordict import TensorDict
 REPO = Path(__file__).resolve().parents[1]
 OUT_DIR = REPO / "tests" / "data" / "shipped_outputs"
 FRAMES = {"guardian_policy/CanyonRun-v0": 48, "guardian_policy/ForestTarget-v0": 8}
-"""Frames stored per env (the forest's 144 x 256 images are 60x the canyon's)."""
+"""Frames stored per env (the forest's 72 x 128 images are 15x the canyon's)."""
 DEFAULT_ENV = {"env_id": "guardian_policy/CanyonRun-v0", "env_kwargs": {"mode": "regular"}}
 """What evaluations stored before the env was recorded with them flew."""
 

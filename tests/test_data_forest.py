@@ -26,7 +26,7 @@ PSNR_MIN_DB = 30.0  # worst frame; measured 33 dB on 60 frames of the three seas
 STEPS = 12
 
 
-SHAPE = SimpleNamespace(image_shape=(3, 144, 256), action_dim=4)  # what a policy reads
+SHAPE = SimpleNamespace(image_shape=(3, 72, 128), action_dim=4)  # what a policy reads
 
 
 def record_tiny_forest(root: Path, episodes: int = 3, steps: int = STEPS):
@@ -54,7 +54,7 @@ def test_recipe_records_video_with_named_state_and_actions(forest):
     cfg, root, summary = forest
     assert summary.episodes == 3 and summary.frames == 3 * STEPS
     feats = open_dataset(root).meta.features
-    assert feats[IMAGE]["dtype"] == "video" and tuple(feats[IMAGE]["shape"]) == (3, 144, 256)
+    assert feats[IMAGE]["dtype"] == "video" and tuple(feats[IMAGE]["shape"]) == (3, 72, 128)
     assert feats[IMAGE]["info"]["video.codec"] == "av1"
     assert "observation.image" not in feats  # no float copy: the video is the image
     assert feats["observation.state"]["names"] == cfg.env.state_names
@@ -85,14 +85,14 @@ def test_windows_are_float_images_and_match_the_rendered_frames(forest):
     ds = SequenceDataset(root, 8, config=SHAPE, image_name="image")
     batch = next(iter(make_dataloader(ds, batch_size=3, shuffle=False)))
     obs = batch["observation"]
-    assert tuple(obs.shape) == (3, 8, 3, 144, 256) and obs.dtype.is_floating_point
+    assert tuple(obs.shape) == (3, 8, 3, 72, 128) and obs.dtype.is_floating_point
     assert 0.0 <= float(obs.min()) and float(obs.max()) <= 1.0
     assert tuple(batch["action"].shape) == (3, 8, 4)
     # every frame once (stride = T), the last window of each episode padded
     assert int(ds[1]["mask"].sum()) == STEPS - 8
 
     lr = open_dataset(root)
-    decoded = read_image_column(lr, IMAGE)  # (N, 3, 144, 256) uint8
+    decoded = read_image_column(lr, IMAGE)  # (N, 3, 72, 128) uint8
     cols = read_columns(lr, ["complementary_info.applied_action", "episode_index"])
     env = make_env(cfg.env)
     rendered = []

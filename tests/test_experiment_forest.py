@@ -156,7 +156,7 @@ def test_the_recipe_refuses_saliency_without_f_R_and_reserved_seeds():
     with pytest.raises(RecipeError, match="validation seeds 5100..5199"):
         parse_recipe(ExperimentConfig, [RECIPE, "--first_seed=5150"])
     cfg = parse_recipe(ExperimentConfig, [RECIPE])
-    assert cfg.rounds == 8 and len(cfg.profiles) == 6 and cfg.control_rate == 10.0
+    assert cfg.rounds == 34 and cfg.paper_rounds == 8 and len(cfg.profiles) == 6 and cfg.control_rate == 10.0
     assert {"pilot_alone", "attention_gated_gaze", "attention_gated_saliency"} <= set(cfg.conditions)
     assert cfg.guardian == "forest_cfc" and cfg.pilot_model == "forest_pilot_intermediate"
 

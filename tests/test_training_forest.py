@@ -41,7 +41,7 @@ TINY = [
     "--policy.hidden_size=8", "--policy.cfc_backbone_units=16", "--batch_size=2",
     "--steps=8", "--optim.warmup_steps=2", "--optim.lr=0.01", "--log_every=1",
     "--save_every=4", "--eval.every=8", "--eval.episodes=1", "--eval.val_batches=1",
-    "--eval.env_kwargs={max_time: 1.0}", "--progress=false", "--num_threads=1",
+    "--eval.env_kwargs={resolution: [72, 128], max_time: 1.0}", "--progress=false", "--num_threads=1",
 ]
 
 
@@ -70,7 +70,7 @@ def test_tiny_forest_run_lowers_the_loss_and_writes_a_loadable_checkpoint(forest
     torch.manual_seed(cfg.seed)
     before = GuardianPolicy(cfg.policy, write_saliency=False)
     after = GuardianPolicy.from_pretrained(forest_run / "checkpoints" / "step_000008", write_saliency=False)
-    assert after.config.action_dim == 4 and after.config.image_shape == (3, 144, 256)
+    assert after.config.action_dim == 4 and after.config.image_shape == (3, 72, 128)
     with torch.no_grad():
         l0, l1 = (masked_mse(p.run(batch["observation"], None, batch["is_init"][..., 0],
                                    proprio=batch["state"])[0],
@@ -90,8 +90,8 @@ def test_tiny_forest_run_lowers_the_loss_and_writes_a_loadable_checkpoint(forest
 def test_closed_loop_eval_on_a_short_forest_flight_reports_the_forest_figures(forest_run):
     policy = GuardianPolicy.from_pretrained(forest_run / "checkpoints" / "step_000008", write_saliency=False)
     schedule = [{"start": 3, "season": "winter"}]
-    res = evaluate_policy(policy, [5100], env_id=FOREST, env_kwargs={"max_time": 0.5},
-                          reset_options=schedule)  # observation_key: the entry shaped 3x144x256
+    res = evaluate_policy(policy, [5100], env_id=FOREST, env_kwargs={"resolution": (72, 128), "max_time": 0.5},
+                          reset_options=schedule)  # observation_key: the entry shaped 3x72x128
     assert FOREST_FIGURES <= set(res) and "waypoint_fraction" not in res
     ep = res["per_episode"][0]
     assert (ep["start"], ep["season"], ep["steps"]) == (3, "winter", 5)
@@ -136,16 +136,14 @@ def test_recipe_validation_schedule_seeds_and_inputs():
     e = cfg.eval
     pairs = {(o["start"], o["season"]) for o in e.reset_options}
     assert len(e.reset_options) == 12 and len(pairs) == 12  # 4 starts x 3 seasons
-    assert [episode_options(e.reset_options, i)["start"] for i in range(e.episodes)] == [0, 1, 2, 3]
+    assert [episode_options(e.reset_options, i)["start"] for i in range(e.episodes)] == [0, 1, 2, 3] * 3
     assert episode_options(e.reset_options, 13) == e.reset_options[1] and episode_options([], 3) is None
     seeds = set(range(e.first_seed, e.first_seed + e.episodes))
     assert not seeds & set(RECORDING_SEEDS) and not seeds & set(TEST_SEEDS)
     assert (cfg.data.image_name, e.observation_key, e.metric) == ("image", "image", "success_rate")
-    assert cfg.policy.preset == "drone" and cfg.policy.fps == 10.0 and cfg.policy.action_dim == 4
-    from guardian_policy.envs.forest.forest_target import STATE_KEYS
-
-    names = {STATE_KEYS[i] for i in cfg.policy.state_indices}
-    assert names == {"v_forward", "v_right", "v_up", "roll", "pitch", "yaw_rate"}  # no chair
+    assert cfg.policy.image_shape == (3, 72, 128) and cfg.policy.fps == 10.0 and cfg.policy.action_dim == 4
+    assert tuple(e.env_kwargs["resolution"]) == cfg.policy.image_shape[1:]  # validated on its own camera
+    assert cfg.policy.state_indices == []  # the image alone: the chair's place is found in it
 
 
 def test_dagger_rounds_fly_the_learner_on_the_envs_dagger_seeds():
@@ -156,9 +154,10 @@ def test_dagger_rounds_fly_the_learner_on_the_envs_dagger_seeds():
         seeds = range(rec.seed, rec.seed + rec.episodes)
         assert set(seeds) <= set(range(4000, 5000))  # FOREST_SPEC's DAgger row
         assert not set(seeds) & (set(RECORDING_SEEDS) | set(TEST_SEEDS) | set(range(5100, 5200)))
-        # the learner flies every step of the flight (60 s at 10 Hz), the expert labels it
+        # the learner flies bursts of 1-4 s in the expert's flight, the expert labels every frame
         a = rec.augment
-        assert (a.mode, a.start_probability, a.warmup_steps, a.min_steps) == ("policy", 1.0, 0, 600)
+        assert (a.mode, a.warmup_steps, a.min_steps, a.max_steps) == ("policy", 10, 10, 40)
+        assert 0.0 < a.start_probability < 0.1
         assert r.train.init_from == rounds[r.round - 1].train.output_dir
     # round 0 is the shipped recipe's cloning on the whole expert recording, validated longer
     shipped, first = parse_config([str(RECIPE)]), rounds[0].train
