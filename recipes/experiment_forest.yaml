@@ -61,7 +61,9 @@
 # the cost of intervening decides. ttc_threshold_s is the risk filter's time to collision
 # with the nearest trees (ForestTarget has no depth image for the canyon's ray-image gate).
 # The hysteresis and dwell and the QP weights are the canyon's.
-# Cost, measured on this 2-core machine (an AMD EPYC, nothing else running): COST_TBD
+# Cost, measured on this 2-core machine (an AMD EPYC): 59 min for the 1,666 flights (8
+# conditions x 6 profiles x 34 + 34 guardian alone, ~2 s of wall time per flight with 2
+# workers, a third of it beside a test suite), 17 min for the tuning's 552 flights.
 env_id: guardian_policy/ForestTarget-v0
 env_kwargs: {resolution: [72, 128], control_rate: 10.0, max_time: 60.0}
 guardian: forest_cfc
