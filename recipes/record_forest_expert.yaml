@@ -44,7 +44,7 @@ dataset:
   robot_type: hummingbird
   float_copy: false       # a float32 copy of 72x128 RGB is 111 kB/frame
   video: true
-  vcodec: libsvtav1       # 33 dB PSNR worst frame, 36.6 dB mean (guardian_policy/data/video.py)
+  vcodec: libsvtav1       # at 72x128 30.9 dB PSNR worst frame, 34.4 dB mean (tests/test_data_forest.py)
 augment:
   # The paper's synthetic recovery sequences: about every 5 s of flight (10 Hz) the commands
   # are replaced for 0.3-0.8 s by a held random deflection, up to +-1.5 m/s forward,

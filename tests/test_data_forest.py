@@ -22,7 +22,7 @@ from guardian_policy.recording.recorder import make_env, record_to
 REPO = Path(__file__).resolve().parents[1]
 RECIPE = REPO / "recipes" / "record_forest_expert.yaml"
 IMAGE = "observation.images.image"
-PSNR_MIN_DB = 30.0  # worst frame; measured 33 dB on 60 frames of the three seasons
+PSNR_MIN_DB = 30.0  # worst frame; measured 30.9 dB (mean 34.4) on these 36 frames at 72x128
 STEPS = 12
 
 
