@@ -419,6 +419,46 @@ def test_single_step_path_matches_general_path():
         layer(u, uG, I)
 
 
+def test_single_step_without_model_is_the_general_closed_form():
+    """Without a model and with diagonal weights the B = 1 step answers by the closed form
+    itself, bit for bit what the general path answers (an override sends the same problem
+    there), and each plan entry is its parabola's vertex (Q_h u_R + I Q_G u_G) / (Q_h + I Q_G)
+    clamped to the box; non-diagonal weights leave the step to ProxQP."""
+    qh, qg = np.array([1.0, 2.5]), np.array([4.0, 0.5])
+    layer = CooperativeQP(H, torch.diag(torch.from_numpy(qh)), torch.diag(torch.from_numpy(qg)),
+                          -torch.ones(M), torch.ones(M))
+    rng = np.random.default_rng(11)
+    built = []  # the general path builds the batch problem; the step does not
+    real_build = layer._np_problem.build
+    layer._np_problem.build = lambda *a: built.append(1) or real_build(*a)
+    for k in range(16):
+        uR, uG, _, _ = _step_args(rng, held=k % 2 == 0)
+        I = torch.tensor([rng.uniform(0, 1) if k % 3 else float(k % 2)], dtype=torch.float64)
+        fast = layer(uR, uG, I, return_plan=True, return_status=True)
+        assert not built
+        slow = layer(uR, uG, I, return_plan=True, return_status=True, Q_h=layer.Q_h)
+        assert built == [1], built
+        built.clear()
+        assert torch.equal(fast.plan, slow.plan)
+        for name, a, b in zip(fast.status._fields, fast.status, slow.status, strict=True):
+            assert torch.equal(a, b), name
+        assert int(fast.status.path) == PATH_NAMES.index("closed_form")
+        i = float(I)
+        vertex = (qh * uR.expand(1, H, M)[0].numpy() + i * qg * uG.numpy()) / (qh + i * qg)
+        np.testing.assert_allclose(fast.plan[0].numpy(), np.clip(vertex, -1, 1), rtol=0, atol=1e-12)
+        f32 = (uR.float(), uG.float(), I.float())  # float32 in, float32 out, on either path
+        assert torch.equal(layer(*f32), layer(*f32, Q_h=layer.Q_h)) and layer(*f32).dtype == torch.float32
+        built.clear()
+    dense = CooperativeQP(H, torch.tensor([[2.0, 0.5], [0.5, 1.0]]), 4.0 * torch.eye(M),
+                          -torch.ones(M), torch.ones(M))
+    uR, uG, I, _ = _step_args(rng, held=True)
+    out = dense(uR, uG, I, return_plan=True, return_status=True)
+    assert int(out.status.path) == PATH_NAMES.index("proxqp")
+    ref = _reference(uR.expand(H, M).numpy(), uG.expand(H, M).numpy(), float(I),
+                     np.array([[2.0, 0.5], [0.5, 1.0]]), 4 * np.eye(M), -np.ones(M), np.ones(M))
+    np.testing.assert_allclose(out.plan[0].numpy(), ref, atol=1e-6)
+
+
 def test_cached_problem_follows_edits_and_new_values():
     """The condensed problem and the persistent ProxQP problem are cached: in-place edits
     of the layer's model and weights, and per-batch overrides that change between calls,

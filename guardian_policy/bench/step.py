@@ -7,17 +7,20 @@ runs every period: the guardian's forward pass with its VisualBackProp saliency 
 the pilot's gaze as attention, the intervention switch, and the cooperative QP. It is timed
 mid-flight (the recurrent and switch states carried from the previous call, as a control
 loop carries them) beside the guardian's forward pass alone (the same weights, no saliency,
-called on the same keys), for both presets:
+called on the same keys), for each preset:
 
 =======  ==============================================  =====================  ==========
 preset   guardian                                        image                  target
 =======  ==============================================  =====================  ==========
 canyon   the shipped ``canyon_cfc``                      3 x 19 x 33 ray image  <= 2 ms
 drone    the drone preset, seeded random weights         3 x 144 x 256 camera   <= 5 ms
+forest   the shipped ``forest_cfc``                      3 x 72 x 128 camera    <= 5 ms
 =======  ==============================================  =====================  ==========
 
-Both QPs are model-free (:func:`~guardian_policy.coop.default_qp`, horizon 10), with the
-canyon's 2 stick axes and the drone's 4 velocity commands.
+The QPs are model-free (:func:`~guardian_policy.coop.default_qp`, horizon 10), with the
+canyon's 2 stick axes and the drone's 4 velocity commands. ``forest`` is what the
+ForestTarget experiment flies (its camera at 72 x 128); ``drone`` is the preset's own
+resolution, the drone's budget.
 """
 
 from __future__ import annotations
@@ -46,12 +49,13 @@ from guardian_policy.keys import (
 )
 from guardian_policy.policies import GuardianConfig, GuardianPolicy
 
-TARGETS_MS = {"canyon": 2.0, "drone": 5.0}
+TARGETS_MS = {"canyon": 2.0, "drone": 5.0, "forest": 5.0}
+_SHIPPED = {"canyon": "canyon_cfc", "forest": "forest_cfc"}
 
 
 def _guardian(preset: str) -> GuardianPolicy:
-    if preset == "canyon":
-        return GuardianPolicy.from_pretrained("canyon_cfc").eval()
+    if preset in _SHIPPED:
+        return GuardianPolicy.from_pretrained(_SHIPPED[preset]).eval()
     torch.manual_seed(0)
     cfg = GuardianConfig(preset="drone", image_shape=(3, 144, 256), action_dim=4,
                          action_low=[-1.0] * 4, action_high=[1.0] * 4)
@@ -89,7 +93,7 @@ def _step_fns(preset: str) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Time the control step of both presets; print the table; return the figures (ms)."""
+    """Time the control step of each preset; print the table; return the figures (ms)."""
     ap = argparse.ArgumentParser(prog="guardian-policy bench step", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=7, help="interleaved repeats (default 7)")

@@ -36,6 +36,7 @@ from guardian_policy.keys import (
 )
 from guardian_policy.policies.modeling_guardian import GuardianPolicy
 from guardian_policy.policies.recurrent import NestedKey
+from guardian_policy.utils.checks import finite_rows
 
 
 def restart_lost_state(tensordict: TensorDictBase, key: NestedKey = RECURRENT_STATE_KEY) -> torch.Tensor | None:
@@ -50,7 +51,7 @@ def restart_lost_state(tensordict: TensorDictBase, key: NestedKey = RECURRENT_ST
     state = tensordict.get(key, None)
     if state is None or not state.is_floating_point():
         return None
-    lost = ~torch.isfinite(state).flatten(len(tensordict.batch_size)).all(-1)
+    lost = ~finite_rows(state, len(tensordict.batch_size))
     if bool(lost.any()):
         tensordict.set(key, torch.where(lost.unsqueeze(-1), torch.zeros_like(state), state))
     return lost
@@ -100,7 +101,7 @@ class GazeAttention(TensorDictModuleBase):
                 raise ValueError(f"{self.in_keys[0]} must have shape (..., 3) = (x, y, valid). "
                                  f"Got shape {tuple(gaze.shape)}.")
             xy = gaze[..., :2].float()
-            valid = (gaze[..., 2] > 0.5) & torch.isfinite(xy).all(-1) & (xy >= 0).all(-1) & (xy <= 1).all(-1)
+            valid = (gaze[..., 2] > 0.5) & finite_rows(xy, xy.ndim - 1) & (xy >= 0).all(-1) & (xy <= 1).all(-1)
             center = torch.where(valid.unsqueeze(-1), xy, torch.full_like(xy, float("nan")))
         tensordict.set(PILOT_CENTER_KEY, center)
         tensordict.set(PILOT_VALID_KEY, valid)

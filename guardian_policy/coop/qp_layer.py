@@ -45,6 +45,7 @@ from guardian_policy.coop.solver.active_set import block_entries
 from guardian_policy.coop.solver.batch import ProxQPSettings
 from guardian_policy.coop.solver.condensing import prediction_matrices
 from guardian_policy.coop.solver.core import (
+    PATH_CLOSED_FORM,
     PATH_FALLBACK,
     PATH_NAMES,
     PATH_PROXQP,
@@ -207,9 +208,10 @@ class CooperativeQP(nn.Module):
         # gradient-free fast path: cached numpy condensing and a persistent B = 1 ProxQP
         self._np_problem = NumpyProblem(horizon)
         self._single = PersistentProxQP()
-        # the control-loop step (``_step``): ProxQP on the hard problem, as the general
-        # path does at B = 1 without gradients, minus its checks' and bookkeeping's cost
-        self._step_ok = self.has_model and refine != "always"
+        # the control-loop step (``_step``): what the general path answers at B = 1
+        # without gradients (ProxQP on the hard problem with a model, the closed form
+        # without), minus its checks' and bookkeeping's cost
+        self._step_ok = refine == "auto" or (self.has_model and refine == "never")
 
     @classmethod
     def from_model(cls, model: LinearModel, horizon: int, Q_h: object, Q_G: object,
@@ -310,31 +312,42 @@ class CooperativeQP(nn.Module):
               return_plan: bool, return_status: bool) -> torch.Tensor | QPResult | None:
         """``forward`` at B = 1 without gradients (the control loop) on plain inputs.
 
-        The same ProxQP solve of the same hard problem as the general path, without torch
-        ops or per-batch bookkeeping (~40 us against ~180 us around a ~120 us solve).
-        Returns None where anything is not plain: other shapes or dtypes, non-finite
-        values, ``I`` outside [0, 1], per-batch parameters or gradients needed; the general
-        path then checks and words the error. Where ProxQP does not report the hard
-        problem solved, ``solve_core`` takes over (the softened problem).
+        The answer of the general path, without torch ops or per-batch bookkeeping: with a
+        model the same ProxQP solve of the same hard problem (~40 us against ~180 us
+        around a ~120 us solve); without one, where the weights are diagonal, the same
+        closed form. Returns None where anything is not plain: other shapes or dtypes,
+        non-finite values, ``I`` outside [0, 1], per-batch or non-diagonal parameters
+        without a model, gradients needed; the general path then checks and words the
+        error. Where ProxQP does not report the hard problem solved, ``solve_core`` takes
+        over (the softened problem).
         """
         H, m = self.horizon, self.m
         uR = _step_array(u_pilot, ((1, m), (1, H, m)))
         uG = _step_array(u_guardian, ((1, m), (1, H, m)))
         I = _step_array(intervention, ((1,),))
-        x = _step_array(x0, ((1, self.n),))
-        if uR is None or uG is None or I is None or x is None:
+        x = _step_array(x0, ((1, self.n),)) if self.has_model else None
+        if uR is None or uG is None or I is None or (x is None) == self.has_model or (
+                not self.has_model and x0 is not None):
             return None
         I = float(I[0])
         # NaN or inf anywhere makes the sum non-finite (a finite overflow only costs the
         # general path's exact check)
-        if not (0.0 <= I <= 1.0
-                and math.isfinite(float(uR.sum()) + float(uG.sum()) + float(x.sum()))):
+        if not (0.0 <= I <= 1.0 and math.isfinite(
+                float(uR.sum()) + float(uG.sum()) + (0.0 if x is None else float(x.sum())))):
             return None
         p = self._params({}, 1)
         if torch.is_grad_enabled() and (
-                any(t.requires_grad for t in (u_pilot, u_guardian, intervention, x0))
+                any(t is not None and t.requires_grad for t in (u_pilot, u_guardian, intervention, x0))
                 or any(t.requires_grad for t in p.values())):
             return None
+        if not self.has_model:
+            U_box = self._np_problem.closed_form_step(p, uR, uG, I)
+            if U_box is None:
+                return None
+            core = CoreResult(U_box[None], np.full(1, PATH_CLOSED_FORM, np.int8), np.ones(1, bool),
+                              np.ones(1, bool), np.zeros(1, bool), np.zeros(1, np.int64)
+                              ) if return_status else None
+            return self._step_result(U_box, core, None, u_pilot, return_plan, return_status)
         prob = self._np_problem.step(p, uR, uG, I, x)
         if prob is None:
             return None
@@ -348,7 +361,19 @@ class CooperativeQP(nn.Module):
             # hard answer from the persistent problem instead of solving it again
             core = solve_core(*prob.arrays(), **self._core_kwargs(1, polish=False))
             U_box = core.x[0]
-        plan = torch.from_numpy(U_box.reshape(1, H, m))
+        if core is None and return_status:
+            core = CoreResult(U_box[None], np.full(1, PATH_PROXQP, np.int8), np.ones(1, bool),
+                              np.zeros(1, bool), np.array([np.abs(U_box - U).max() > 1e-9]),
+                              np.array([res.info.iter], np.int64))
+        return self._step_result(U_box, core, prob.arrays() if return_status else None, u_pilot,
+                                 return_plan, return_status)
+
+    def _step_result(self, U_box: np.ndarray, core: CoreResult | None, prob: tuple | None,
+                     u_pilot: torch.Tensor, return_plan: bool, return_status: bool
+                     ) -> torch.Tensor | QPResult:
+        """:meth:`_step`'s answer from the plan ``U_box`` ``(H m,)``, its ``core`` and
+        problem ``prob`` (``solver.batch`` form; both only where ``return_status``)."""
+        plan = torch.from_numpy(U_box.reshape(1, self.horizon, self.m))
         if u_pilot.dtype != torch.float64 or not u_pilot.is_cpu:
             plan = plan.to(device=u_pilot.device, dtype=u_pilot.dtype)
         action = plan.select(1, 0)
@@ -356,12 +381,8 @@ class CooperativeQP(nn.Module):
             return action
         if not return_status:
             return QPResult(action, plan if return_plan else None, None)
-        if core is None:
-            core = CoreResult(U_box[None], np.full(1, PATH_PROXQP, np.int8), np.ones(1, bool),
-                              np.zeros(1, bool), np.array([np.abs(U_box - U).max() > 1e-9]),
-                              np.array([res.info.iter], np.int64))
         return QPResult(action, plan if return_plan else None,
-                        self._status(core, prob.arrays(), u_pilot.device))
+                        self._status(core, prob, u_pilot.device))
 
     def _core_kwargs(self, Bsz: int, polish: bool) -> dict:
         # B = 1 without gradients is the control loop: ProxQP on a persistent problem.

@@ -61,6 +61,7 @@ from guardian_policy.keys import (
 )
 from guardian_policy.policies.modeling_guardian import GuardianPolicy
 from guardian_policy.policies.recurrent import resolve_recurrent_mode
+from guardian_policy.utils.checks import finite_rows
 
 
 class DecisionState(torch.nn.Module):
@@ -241,12 +242,12 @@ class SharedAutonomyPolicy(TensorDictModuleBase):
             raise TypeError(f"pilot_action must be real. Got {u_R.dtype}.")
         u_R = u_R.to(like.dtype)
         tol = 1e-6
-        ok = torch.isfinite(u_R).all(-1) & (u_R >= self.u_low - tol).all(-1) & (u_R <= self.u_high + tol).all(-1)
+        ok = finite_rows(u_R, 1) & (u_R >= self.u_low - tol).all(-1) & (u_R <= self.u_high + tol).all(-1)
         return u_R.clamp(self.u_low, self.u_high), ok
 
     def _guardian_usable(self, td: TensorDictBase, u_G: torch.Tensor, lost: torch.Tensor | None) -> torch.Tensor:
         """(N,) bool: a finite action and saliency, from a state that was not lost."""
-        ok = torch.isfinite(u_G).all(-1) & torch.isfinite(td.get(SALIENCY_KEY)).flatten(1).all(-1)
+        ok = finite_rows(u_G, 1) & finite_rows(td.get(SALIENCY_KEY), 1)
         return ok if lost is None else ok & ~lost
 
     def _read_carry(self, td: TensorDictBase, restart: torch.Tensor | None, float_dtype: torch.dtype

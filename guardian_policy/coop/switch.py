@@ -45,7 +45,7 @@ import torch
 
 from guardian_policy.attention.centers import attention_distance
 from guardian_policy.coop.decision import Decision, DecisionInputs, check_carry, initial_carry
-from guardian_policy.utils.checks import check_real, check_tensor
+from guardian_policy.utils.checks import check_real, check_tensor, finite_rows
 
 STALE_RULES = ("hand_over", "hold")
 """What :attr:`SwitchConfig.stale` may be."""
@@ -304,7 +304,7 @@ def pilot_attention(pilot_center: torch.Tensor, guardian_center: torch.Tensor,
     if guardian_center.shape[0] != B:
         raise ValueError(f"guardian_center must have shape ({B}, 2). "
                          f"Got shape {tuple(guardian_center.shape)}.")
-    valid = torch.isfinite(pilot_center).all(-1)
+    valid = finite_rows(pilot_center, 1)
     if pilot_valid is not None:
         check_tensor("pilot_valid", pilot_valid, ndim=1, floating=False)
         if pilot_valid.dtype != torch.bool or pilot_valid.shape[0] != B:

@@ -49,7 +49,7 @@ from guardian_policy.policies.recurrent import (
     state_primer,
     write_sequence,
 )
-from guardian_policy.utils.checks import check_tensor
+from guardian_policy.utils.checks import all_finite, check_tensor, value_range
 from guardian_policy.utils.files import file_sha256, read_json
 
 CONFIG_NAME = "config.json"
@@ -215,7 +215,7 @@ class GuardianPolicy(TensorDictModuleBase):
     # --- computation ---
 
     def _check_observation(self, obs: torch.Tensor) -> None:
-        lo, hi = float(obs.min()), float(obs.max())
+        lo, hi = value_range(obs)
         if lo < -1e-6 or hi > 1 + 1e-6:
             raise ValueError(
                 f"{self.config.observation_key} must lie in [0, 1] (float images). "
@@ -235,7 +235,7 @@ class GuardianPolicy(TensorDictModuleBase):
         if vec.shape[-1] <= max(self.config.state_indices):
             raise ValueError(f"{key} must have more than {max(self.config.state_indices)} entries "
                              f"(state_indices). Got {vec.shape[-1]}.")
-        if not torch.isfinite(vec).all():
+        if not all_finite(vec):
             raise ValueError(f"{key} must be finite.")
         return vec
 

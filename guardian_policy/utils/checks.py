@@ -73,9 +73,54 @@ def check_tensor(
     return value
 
 
+#: dtypes whose CPU tensors are checked in numpy: at control-loop sizes (a few to a few
+#: thousand entries) torch's isfinite and reduction cost 2-4x numpy's pass (~7-12 us against
+#: ~3 us), and a control step checks about ten tensors
+_NUMPY_FLOATS = (torch.float16, torch.float32, torch.float64)
+
+
+def _numpy_view(value: torch.Tensor) -> np.ndarray | None:
+    if value.device.type != "cpu" or value.dtype not in _NUMPY_FLOATS or value.numel() == 0:
+        return None
+    try:
+        return value.detach().numpy()
+    except (RuntimeError, TypeError):  # a tensor subclass or transform numpy cannot view
+        return None
+
+
+def all_finite(value: torch.Tensor) -> bool:
+    """Whether every entry of ``value`` is finite (True for integer and bool tensors)."""
+    if not value.is_floating_point():
+        return True
+    a = _numpy_view(value)
+    return bool(np.isfinite(a).all()) if a is not None else bool(torch.isfinite(value).all())
+
+
+def finite_rows(value: torch.Tensor, batch_dims: int) -> torch.Tensor:
+    """``(*value.shape[:batch_dims])`` bool on ``value``'s device: True where every entry
+    of that row (the dimensions after the first ``batch_dims``) is finite."""
+    shape = tuple(value.shape[:batch_dims])
+    if not value.is_floating_point():
+        return torch.ones(shape, dtype=torch.bool, device=value.device)
+    if batch_dims >= value.ndim:
+        return torch.isfinite(value)
+    a = _numpy_view(value)
+    if a is None:
+        return torch.isfinite(value).flatten(batch_dims).all(-1)
+    return torch.from_numpy(np.asarray(np.isfinite(a).reshape(*shape, -1).all(-1)))
+
+
+def value_range(value: torch.Tensor) -> tuple[float, float]:
+    """``(min, max)`` of a nonempty floating ``value`` as floats (NaN where it holds NaN)."""
+    a = _numpy_view(value)
+    if a is None:
+        return float(value.min()), float(value.max())
+    return float(a.min()), float(a.max())
+
+
 def check_finite(name: str, value: torch.Tensor) -> torch.Tensor:
     """Raise ``ValueError`` naming ``name`` if ``value`` holds NaN or inf."""
-    if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+    if not all_finite(value):
         n_bad = int((~torch.isfinite(value)).sum())
         raise ValueError(
             f"{name} must be finite. Got {n_bad} NaN or inf entries in a tensor of shape "

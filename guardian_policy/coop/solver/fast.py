@@ -67,6 +67,11 @@ class NumpyProblem:
                 "G": None, "Phi": None, "y_min": None, "y_max": None,
             }
             m = parts["Q_h"].shape[-1]
+            Qh, QG = parts["Q_h"], parts["Q_G"]
+            if "A" not in p and Qh.shape[0] == 1 and QG.shape[0] == 1 and all(
+                    not (w[0] - np.diag(np.diagonal(w[0]))).any() for w in (Qh, QG)):
+                # no model and diagonal shared weights: the B = 1 step is the closed form
+                parts["diag"] = (np.tile(np.diagonal(Qh[0]), H), np.tile(np.diagonal(QG[0]), H))
             if "A" in p:
                 with torch.no_grad():
                     Phi, Gamma = prediction_matrices(p["A"], p["B"], p["C"], H)
@@ -114,6 +119,26 @@ class NumpyProblem:
         Phi = c["Phi"]
         f = x0 @ Phi[0].T if Phi.shape[0] == 1 else (Phi @ x0[..., None])[..., 0]
         return P, q, lb, ub, c["G"], c["y_min"] - f, c["y_max"] - f
+
+    def closed_form_step(self, p: dict[str, torch.Tensor], u_R: np.ndarray, u_G: np.ndarray,
+                         I: float) -> np.ndarray | None:
+        """The B = 1 plan ``(H m,)`` of a layer without a model and with diagonal shared
+        weights, or None otherwise. The QP then splits into 1-D parabolas on intervals
+        (``solve_core``'s closed form): each ``x_j`` is its vertex ``-q_j / P_jj`` clamped
+        to ``[lb_j, ub_j]``. ``q`` and ``diag(P)`` are formed by the same float operations
+        as :meth:`build` and ``solve_core`` form them, so the plan equals theirs bit for bit.
+        ``u_R``, ``u_G``: ``(1, m)`` or ``(1, H, m)``; ``I`` a number."""
+        c = self._cached(p)
+        diag = c.get("diag")
+        if diag is None:
+            return None
+        H, m = self.horizon, c["Q_h"].shape[-1]
+        # the general path's (B H, m) products of the inputs held over the horizon
+        held = [np.broadcast_to(u.reshape(1, -1, m), (1, H, m)).reshape(-1, m) for u in (u_R, u_G)]
+        q = -(held[0] @ c["Q_h"][0].T).reshape(1, H * m)
+        q -= I * (held[1] @ c["Q_G"][0].T).reshape(1, H * m)
+        d = diag[0] + I * diag[1]
+        return np.clip(-q[0] / d, c["lb"][0], c["ub"][0])
 
     def step(self, p: dict[str, torch.Tensor], u_R: np.ndarray, u_G: np.ndarray, I: float,
              x0: np.ndarray) -> StepProblem | None:
