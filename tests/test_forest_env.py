@@ -41,15 +41,15 @@ def test_registration_spaces_and_info():
     register_envs()
     register_envs()
     env = gym.make(FOREST_TARGET_ID)
-    assert env.observation_space["image"].shape == (3, 144, 256)
+    assert env.observation_space["image"].shape == (3, 72, 128)  # what forest_cfc reads
     assert env.observation_space["image"].dtype == np.float32
     assert env.observation_space["state"].shape == (len(STATE_KEYS),)
     assert env.action_space.shape == (4,)
     assert env.unwrapped.dt == pytest.approx(0.1)
     fov_h, fov_v = env.unwrapped.fov_deg
-    assert fov_h == 90.0 and fov_v == pytest.approx(2 * math.degrees(math.atan(144 / 256)))
-    small = gym.make(FOREST_TARGET_ID, resolution=(72, 128))
-    assert small.observation_space["image"].shape == (3, 72, 128)
+    assert fov_h == 90.0 and fov_v == pytest.approx(2 * math.degrees(math.atan(72 / 128)))
+    small = gym.make(FOREST_TARGET_ID, resolution=(36, 64))
+    assert small.observation_space["image"].shape == (3, 36, 64)
     obs, info = small.reset(seed=0)
     assert small.observation_space.contains(obs)
     for key in ("position", "velocity", "attitude", "target_position", "distance_to_target",

@@ -17,7 +17,7 @@ and writes ``results.json``, ``results.md`` and plots into ``--out``.
 
 The profiles describe the person, not the vehicle (:mod:`guardian_policy.pilots.registry`),
 so the same six fly either env, each around that env's expert. The env is made with its
-defaults (ForestTarget: 144x256, 10 Hz, 60 s; the pilots do not read the image, so its size
+defaults (ForestTarget: 72x128, 10 Hz, 60 s; the pilots do not read the image, so its size
 changes no flight here);
 its start point and season are the ones the seed draws, not the experiment's schedule
 (:func:`guardian_policy.envs.forest.world.evaluation_schedule`).

@@ -191,8 +191,9 @@ class ForestEnv(_GuardianEnvConfig):
     """Seconds of flight before truncation (``fps * max_time`` steps)."""
     season: str | None = None
     """``"spring"``, ``"autumn"``, ``"winter"`` or None (drawn per seed)."""
-    rows: int = 144
-    cols: int = 256
+    rows: int = 72
+    cols: int = 128
+    """The image's size (the env's default, what the shipped forest policies read)."""
 
     def __post_init__(self) -> None:
         self.features, self.features_map = _features(

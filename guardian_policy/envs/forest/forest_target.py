@@ -38,7 +38,7 @@ def _wrap(a: float) -> float:
 
 
 class ForestTargetEnv(gym.Env):
-    """Fly a quadrotor from 144x256 RGB through a seeded forest to a red camping chair.
+    """Fly a quadrotor from 72x128 RGB through a seeded forest to a red camping chair.
 
     ## Description
 
@@ -80,11 +80,12 @@ class ForestTargetEnv(gym.Env):
 
     ``Dict``:
 
-    - ``"image"``: ``Box(0, 1, (3, rows, cols), float32)``, default ``(3, 144, 256)``
-      (``resolution=(72, 128)`` for the small one): RGB from a forward camera on a
+    - ``"image"``: ``Box(0, 1, (3, rows, cols), float32)``, default ``(3, 72, 128)``,
+      what the shipped forest policies read (``resolution=(144, 256)``: the paper's
+      camera, 3.6-3.9x slower to render): RGB from a forward camera on a
       gimbal (level, turned with the drone's yaw, pitched down ``camera_tilt_deg``),
       pinhole with ``fov_deg`` horizontal field of view (default 90 deg; 58.7 deg
-      vertical at 144x256), one ray per pixel, Lambert-shaded with sky light and fog
+      vertical at 16:9), one ray per pixel, Lambert-shaded with sky light and fog
       (:mod:`~guardian_policy.envs.forest.camera`). Row 0 is the top, column 0 the left.
     - ``"state"``: ``Box(-10, 10, (11,), float32)`` (clipped to that range), privileged:
 
@@ -158,7 +159,7 @@ class ForestTargetEnv(gym.Env):
     ## Arguments
 
     ```python
-    gymnasium.make("guardian_policy/ForestTarget-v0", resolution=(144, 256), fov_deg=90.0,
+    gymnasium.make("guardian_policy/ForestTarget-v0", resolution=(72, 128), fov_deg=90.0,
                    camera_tilt_deg=10.0, gimbal=True, control_rate=10.0, max_time=60.0,
                    season=None, vehicle="hummingbird", success_radius=2.0,
                    start_height=1.8, max_altitude=6.0, max_speed=(3.0, 1.5, 1.5),
@@ -215,7 +216,7 @@ class ForestTargetEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, resolution: tuple[int, int] = (144, 256), fov_deg: float = 90.0,
+    def __init__(self, resolution: tuple[int, int] = (72, 128), fov_deg: float = 90.0,
                  camera_tilt_deg: float = 10.0, gimbal: bool = True,
                  control_rate: float = 10.0, max_time: float = 60.0,
                  season: str | None = None, vehicle: str = "hummingbird",
