@@ -199,3 +199,32 @@ def test_pilot_hooks_dt_fov_and_gaze_targets():
         obs, _, term, trunc, info = env.step(expert.act(obs, info))
         assert not term
     assert seen["waypoint"] > 0 and seen["path"] > 0
+
+
+def test_foveated_image_and_gaze_targets_share_one_grid():
+    """With ``ray_foveation`` the waypoint's gaze target lands on a pixel that sees the
+    waypoint (100-500 m ahead, where its sphere spans a pixel or more), as on the even grid;
+    projected on the even grid instead it mostly misses: image and gaze use the same map."""
+    from guardian_policy.envs.canyon.expert import CanyonExpert
+    from guardian_policy.envs.canyon.raycast import project_to_image
+
+    env = CanyonRunEnv(ray_foveation=0.6, flight_distance=3000.0)
+    assert env.observation_space["raycast"].shape == (3, 19, 33)
+    expert = CanyonExpert()
+    expert.reset(seed=1)
+    obs, info = env.reset(seed=10_002)
+    on, even, n = 0, 0, 0
+    for _ in range(600):
+        g, d = info["gaze_targets"], np.linalg.norm(info["next_waypoint"] - info["position"])
+        if "waypoint" in g and 100.0 < d < 500.0:
+            x, y = g["waypoint"]
+            on += obs["raycast"][1, int(y * 19), int(x * 33)] > 0
+            w = project_to_image(info["next_waypoint"][None], info["position"], *info["attitude"],
+                                 env.fov_deg, 19, 33)[0]
+            even += np.isfinite(w).all() and obs["raycast"][1, min(int(w[1] * 19), 18), min(int(w[0] * 33), 32)] > 0
+            n += 1
+        obs, _, term, trunc, info = env.step(expert.act(obs, info))
+        if term or trunc:
+            break
+    assert n >= 100
+    assert on == n and even < 0.9 * n

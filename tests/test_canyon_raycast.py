@@ -15,6 +15,8 @@ from guardian_policy.envs.canyon.raycast import (
     RayCaster,
     body_ray_directions,
     body_to_world,
+    foveation_unwarp,
+    foveation_warp,
     project_to_image,
     supersampled_ray_directions,
 )
@@ -74,11 +76,12 @@ def test_nothing_in_range_reads_zero_and_obstacle_and_waypoint_masks():
     assert img[1].sum() == 0
 
 
+@pytest.mark.parametrize("foveation", [0.0, 0.6])
 @pytest.mark.parametrize("attitude", [(0.0, 0.0, math.pi / 2), (0.4, -0.15, 2.0),
                                       (-1.1, 0.3, -0.7)])
-def test_point_on_a_ray_projects_to_that_pixel_center(attitude):
+def test_point_on_a_ray_projects_to_that_pixel_center(attitude, foveation):
     rows, cols, fov = 19, 33, (120.0, 60.0)
-    caster = RayCaster(rows, cols, *fov, max_range=5000.0)
+    caster = RayCaster(rows, cols, *fov, max_range=5000.0, foveation=foveation)
     # A closed box around the aircraft, so every ray hits something.
     room = trimesh.creation.box((1500.0, 1300.0, 900.0))
     room.invert()
@@ -89,21 +92,48 @@ def test_point_on_a_ray_projects_to_that_pixel_center(attitude):
     hit = caster.scene.cast(np.tile(pos, (len(dirs), 1)), dirs, 5000.0)
     assert (hit["geomID"] >= 0).all()
     pts = pos + hit["tfar"][:, None].astype(np.float64) * dirs
-    xy = project_to_image(pts, pos, *attitude, fov, rows, cols)
+    kw = {"foveation": foveation}
+    xy = project_to_image(pts, pos, *attitude, fov, rows, cols, **kw)
     r, c = np.divmod(np.arange(rows * cols), cols)
     np.testing.assert_allclose(xy[:, 0], (c + 0.5) / cols, atol=1e-5)
     np.testing.assert_allclose(xy[:, 1], (r + 0.5) / rows, atol=1e-5)
     # The few-points path (plain floats) agrees with the array path.
     np.testing.assert_allclose(project_to_image(pts[[0, 300, 626]], pos, *attitude, fov,
-                                                rows, cols), xy[[0, 300, 626]], atol=1e-12)
+                                                rows, cols, **kw), xy[[0, 300, 626]], atol=1e-12)
     # Passing the rotation gives the same; behind and outside the view read NaN.
     np.testing.assert_array_equal(
-        project_to_image(pts, pos, *attitude, fov, rows, cols, rotation=rot), xy)
+        project_to_image(pts, pos, *attitude, fov, rows, cols, rotation=rot, **kw), xy)
     back = pos - 100.0 * rot[:, 0]
     side = pos + 100.0 * rot[:, 1]  # 90 deg right: outside a 120 deg view
     up = pos + 100.0 * (rot[:, 0] - 1.2 * rot[:, 2])  # 50 deg above the nose
     assert np.isnan(project_to_image(np.stack([back, side, up]), pos, *attitude, fov,
-                                     rows, cols)).all()
+                                     rows, cols, **kw)).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(u=st.floats(-3.0, 3.0), k=st.floats(0.0, 0.95))
+def test_foveation_unwarp_inverts_the_warp(u, k):
+    w = foveation_warp(np.float64(u), k)
+    assert foveation_unwarp(w, k) == pytest.approx(u, abs=1e-12)
+    assert foveation_warp(np.float64(1.0), k) == pytest.approx(1.0) and foveation_warp(np.float64(0.0), k) == 0.0
+
+
+def test_foveated_grid_is_finer_at_the_boresight_by_1_minus_k_and_coarser_at_the_edges():
+    """Azimuth steps of the middle row: ``1 - k`` times the even grid's at the boresight
+    (to second order in the step), ``1 + 2 k`` at the edges; the field of view is kept."""
+    rows, cols, k = 19, 201, 0.6
+    even = body_ray_directions(rows, cols, 120.0, 60.0)
+    fov = body_ray_directions(rows, cols, 120.0, 60.0, foveation=k)
+    az = [np.degrees(np.arctan2(d[9 * cols:10 * cols, 1], d[9 * cols:10 * cols, 0])) for d in (even, fov)]
+    np.testing.assert_allclose(np.diff(az[0]), 0.6, atol=1e-9)
+    step = np.diff(az[1])
+    assert step[cols // 2] == pytest.approx((1 - k) * 0.6, rel=1e-3)
+    assert step[0] == pytest.approx((1 + 2 * k) * 0.6, rel=1e-2)
+    assert az[1][0] == pytest.approx(-60.0) and az[1][-1] == pytest.approx(60.0)
+    assert (np.diff(step[cols // 2:]) > 0).all()  # ever coarser towards the edge
+    np.testing.assert_allclose(np.linalg.norm(fov, axis=1), 1.0, atol=1e-12)
+    with pytest.raises(ValueError, match=r"foveation must be a number in \[0, 1\)\. Got 1\.0"):
+        RayCaster(foveation=1.0)
 
 
 def _brute_force_image(caster: RayCaster, terrain: trimesh.Trimesh, obstacle: trimesh.Trimesh,

@@ -80,6 +80,7 @@ class CanyonRunEnv(gym.Env):
       nothing is hit); channel 1: 1 where that hit is a waypoint; channel 2: 1 where it
       is an obstacle. With ``ray_supersample = k > 1``: per pixel the nearest of its
       ``k x k`` rays' returns, and the shares of them hitting a waypoint / an obstacle.
+      With ``ray_foveation > 0`` the same pixels on a grid finer towards the boresight.
     - ``"state"``: ``Box(-10, 10, (9,), float32)`` (clipped to that range):
 
     | index | name (``STATE_KEYS``) | unit |
@@ -158,7 +159,7 @@ class CanyonRunEnv(gym.Env):
                    control_rate=20.0, flight_distance=None, waypoint_spacing=None,
                    max_steps=None, rows=19, cols=33, fov_deg=(120.0, 60.0),
                    max_range=800.0, waypoint_radius=20.0, obstacles=True,
-                   ray_supersample=1, render_mode=None)
+                   ray_supersample=1, ray_foveation=0.0, render_mode=None)
     ```
 
     - ``mode``: ``"regular"``, ``"narrow"`` or ``"gaps"``.
@@ -174,13 +175,19 @@ class CanyonRunEnv(gym.Env):
       the nearest return, channels 1 and 2 the share of the pixel's rays hitting a waypoint
       or an obstacle (see :mod:`~guardian_policy.envs.canyon.raycast`); about ``k * k``
       times the ray-casting time. 1 (default): one ray a pixel, channels 1-2 binary.
+    - ``ray_foveation``: ``k`` in [0, 1) of a foveated ray grid, the pixel of normalized
+      index ``u`` in [-1, 1] looking at ``fov / 2 * u ((1 - k) + k u^2)`` along each axis:
+      rays ``1 - k`` times the even spacing apart at the boresight, ``1 + 2 k`` times it at
+      the edges (see :mod:`~guardian_policy.envs.canyon.raycast`); ``gaze_targets`` are
+      projected on the same grid. 0 (default): evenly spaced rays (the paper's image).
     - ``waypoint_radius``: radius of the waypoint spheres, and the catch distance (m).
     - ``obstacles``: place obstacles.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (chase view and map, uint8 (H, W, 3)).
 
     ## Version History
 
-    - v0: initial version; ``ray_supersample`` added later (default 1: unchanged);
+    - v0: initial version; ``ray_supersample`` and ``ray_foveation`` added later (defaults
+      1 and 0: unchanged);
       ``info["gaze_targets"]`` later left out-of-view points out (they were NaN;
       observations and dynamics unchanged).
 
@@ -225,7 +232,8 @@ class CanyonRunEnv(gym.Env):
                  max_steps: int | None = None, rows: int = 19, cols: int = 33,
                  fov_deg: tuple[float, float] = (120.0, 60.0), max_range: float = 800.0,
                  waypoint_radius: float = 20.0, obstacles: bool = True,
-                 ray_supersample: int = 1, render_mode: str | None = None) -> None:
+                 ray_supersample: int = 1, ray_foveation: float = 0.0,
+                 render_mode: str | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}. Got {mode!r}.")
         if aircraft not in AIRCRAFT:
@@ -259,7 +267,7 @@ class CanyonRunEnv(gym.Env):
             raise ValueError(f"max_steps must be a positive integer. Got {max_steps}.")
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.aircraft.dt)}
         self.caster = RayCaster(rows, cols, fov_deg[0], fov_deg[1], max_range,
-                                supersample=ray_supersample)
+                                supersample=ray_supersample, foveation=ray_foveation)
         self._fov = (float(fov_deg[0]), float(fov_deg[1]))
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Dict({
@@ -528,7 +536,8 @@ class CanyonRunEnv(gym.Env):
         (x0, y0, z0), (x1, y1, z1) = self._center_floor[i], self._center_floor[i + 1]
         pts[2] = [x0 + f * (x1 - x0), y0 + f * (y1 - y0), z0 + f * (z1 - z0) + self._h]
         xy = project_to_image(pts, pos, ac.roll, ac.pitch, ac.heading, self._fov,
-                              self.caster.rows, self.caster.cols, rotation=ac.rotation)
+                              self.caster.rows, self.caster.cols, rotation=ac.rotation,
+                              foveation=self.caster.foveation)
         return visible_targets(GAZE_KEYS, xy)
 
     # ------------------------------------------------------------------ rendering

@@ -16,6 +16,18 @@ partly covered pixel. ``k = 1`` is the single ray per pixel above.
 
 Row 0 looks up (``+fov_v / 2`` above the nose), column 0 looks left (``-fov_h / 2``), in
 the aircraft's body frame, so the image rolls with the aircraft as a cockpit view does.
+
+Rays are spaced evenly in azimuth and elevation, or, with ``foveation = k`` in [0, 1), on a
+foveated grid of the same pixels, finer towards the boresight: along each axis the ray of
+normalized index ``u`` in [-1, 1] (``u = 2 c / (cols - 1) - 1`` for column ``c``) looks at
+``fov / 2 * w(u)`` with
+
+    w(u) = u ((1 - k) + k u^2),
+
+odd and increasing, ``w(+-1) = +-1``: the spacing is ``1 - k`` times the even one at the
+boresight and ``1 + 2 k`` times it at the edges (k = 0.6: 0.4x and 2.2x).
+:func:`project_to_image` inverts the same map, so gaze targets and saliency centers stay
+in the image's own pixel coordinates.
 """
 
 from __future__ import annotations
@@ -31,32 +43,69 @@ from guardian_policy.envs.canyon.frames import body_to_world
 
 GEOM_TERRAIN, GEOM_OBSTACLE = 0, 1
 __all__ = ["EmbreeScene", "RayCaster", "body_ray_directions", "body_to_world",
-           "project_to_image", "ray_spheres", "supersampled_ray_directions"]
+           "foveation_unwarp", "foveation_warp", "project_to_image", "ray_spheres",
+           "supersampled_ray_directions"]
 
 
-def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float
-                        ) -> np.ndarray:
+def body_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float,
+                        foveation: float = 0.0) -> np.ndarray:
     """Unit ray directions ``(rows * cols, 3)`` in the body frame (x fwd, y right, z down).
 
-    Rays are spaced evenly in azimuth and elevation; row-major, row 0 at the top (the
-    ``k = 1`` case of :func:`supersampled_ray_directions`).
+    Rays are spaced evenly in azimuth and elevation, or on the foveated grid of the module
+    docstring; row-major, row 0 at the top (the ``k = 1`` case of
+    :func:`supersampled_ray_directions`).
     """
-    return supersampled_ray_directions(rows, cols, fov_h_deg, fov_v_deg, 1)
+    return supersampled_ray_directions(rows, cols, fov_h_deg, fov_v_deg, 1, foveation)
+
+
+def foveation_warp(u: np.ndarray, foveation: float) -> np.ndarray:
+    """``w(u) = u ((1 - k) + k u^2)`` of the module docstring, ``u`` in [-1, 1]."""
+    return u * ((1.0 - foveation) + foveation * u * u)
+
+
+def foveation_unwarp(s: float | np.ndarray, foveation: float) -> float | np.ndarray:
+    """The ``u`` with ``w(u) = s`` (any real ``s``: ``w`` is odd and increasing on the
+    reals), by Newton's method from ``u = s``: ``w' >= 1 - k > 0`` and ``w`` is convex for
+    ``u > 0``, so the iterates fall monotonically onto the root from above (by symmetry
+    from below for ``s < 0``)."""
+    k = float(foveation)
+    u = s
+    for _ in range(60):
+        step = (u * ((1.0 - k) + k * u * u) - s) / ((1.0 - k) + 3.0 * k * u * u)
+        u = u - step
+        if np.all(np.abs(step) <= 1e-15 * np.maximum(1.0, np.abs(u))):
+            break
+    return u
+
+
+def _axis_angles(n: int, fov_deg: float, foveation: float, k: int, descending: bool
+                 ) -> np.ndarray:
+    """``(n, k)`` ray angles (rad) of one image axis: each pixel's ``k`` sub-rays at offsets
+    ``(j + 0.5) / k - 0.5`` pixel spacings from its own ray (in ``u`` on a foveated grid,
+    so a sub-ray stays inside its pixel's cell)."""
+    half = math.radians(fov_deg) / 2
+    off = (np.arange(k) + 0.5) / k - 0.5
+    sign = -1.0 if descending else 1.0
+    if foveation == 0.0:
+        # kept as the even grid has always been computed, for bit-identical images
+        d = math.radians(fov_deg) / (n - 1) if n > 1 else math.radians(fov_deg)
+        deg = np.linspace(sign * -fov_deg / 2, sign * fov_deg / 2, n)
+        return np.radians(deg)[:, None] + sign * off[None, :] * d
+    du = 2.0 / (n - 1) if n > 1 else 2.0
+    u = (np.linspace(-1.0, 1.0, n) if n > 1 else np.zeros(1))[:, None] + off[None, :] * du
+    return sign * half * foveation_warp(u, foveation)
 
 
 def supersampled_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_deg: float,
-                                k: int) -> np.ndarray:
+                                k: int, foveation: float = 0.0) -> np.ndarray:
     """Unit directions ``(rows * cols * k * k, 3)``: pixel by pixel (the order of
     :func:`body_ray_directions`), each pixel's ``k x k`` rays at azimuth and elevation offsets
     ``(j + 0.5) / k - 0.5`` ray spacings (j = 0..k-1) from its own ray."""
-    d_az = math.radians(fov_h_deg) / (cols - 1) if cols > 1 else math.radians(fov_h_deg)
-    d_el = math.radians(fov_v_deg) / (rows - 1) if rows > 1 else math.radians(fov_v_deg)
-    off = (np.arange(k) + 0.5) / k - 0.5
-    az = np.radians(np.linspace(-fov_h_deg / 2, fov_h_deg / 2, cols))
-    el = np.radians(np.linspace(fov_v_deg / 2, -fov_v_deg / 2, rows))
+    az = _axis_angles(cols, fov_h_deg, foveation, k, descending=False)  # (cols, k)
+    el = _axis_angles(rows, fov_v_deg, foveation, k, descending=True)  # (rows, k), top first
     # (rows, cols, k, k): pixel (r, c), sub-ray (i, j) at elevation offset i, azimuth j
-    el_g = el[:, None, None, None] - off[None, None, :, None] * d_el
-    az_g = az[None, :, None, None] + off[None, None, None, :] * d_az
+    el_g = el[:, None, :, None]
+    az_g = az[None, :, None, :]
     el_g, az_g = np.broadcast_arrays(el_g, az_g)
     d = np.stack([np.cos(el_g) * np.cos(az_g), np.cos(el_g) * np.sin(az_g), -np.sin(el_g)],
                  axis=-1)
@@ -65,7 +114,8 @@ def supersampled_ray_directions(rows: int, cols: int, fov_h_deg: float, fov_v_de
 
 def project_to_image(points_world: np.ndarray, position: np.ndarray, roll: float,
                      pitch: float, heading: float, fov_deg: tuple[float, float], rows: int,
-                     cols: int, rotation: np.ndarray | None = None) -> np.ndarray:
+                     cols: int, rotation: np.ndarray | None = None,
+                     foveation: float = 0.0) -> np.ndarray:
     """Normalized image coordinates ``(n, 2)`` of world points in the ray image.
 
     The inverse of :func:`body_ray_directions`: a point's body-frame azimuth and
@@ -83,9 +133,14 @@ def project_to_image(points_world: np.ndarray, position: np.ndarray, roll: float
         fov_deg: ``(horizontal, vertical)`` field of view (degrees).
         rows, cols: image size.
         rotation: the body->world matrix of that attitude, when the caller has it.
+        foveation: the grid's ``k`` (module docstring); 0: evenly spaced rays.
     """
     rot = body_to_world(roll, pitch, heading) if rotation is None else rotation
     fov_h, fov_v = math.radians(fov_deg[0]), math.radians(fov_deg[1])
+    if foveation != 0.0:
+        return _project_foveated(np.asarray(points_world, dtype=np.float64).reshape(-1, 3),
+                                 np.asarray(position, dtype=np.float64), rot, fov_h, fov_v,
+                                 rows, cols, float(foveation))
     # Ray spacing as np.linspace spaces them (one ray: at the first angle).
     d_az = fov_h / (cols - 1) if cols > 1 else 1.0
     d_el = fov_v / (rows - 1) if rows > 1 else 1.0
@@ -114,6 +169,22 @@ def project_to_image(points_world: np.ndarray, position: np.ndarray, roll: float
     out[:, 0] = ((az + 0.5 * fov_h) / d_az + 0.5) / cols
     out[:, 1] = ((0.5 * fov_v - el) / d_el + 0.5) / rows
     bad = (b[:, 0] <= 0.0) | (out < 0.0).any(axis=1) | (out > 1.0).any(axis=1)
+    out[bad] = np.nan
+    return out
+
+
+def _project_foveated(pts: np.ndarray, position: np.ndarray, rot: np.ndarray, fov_h: float,
+                      fov_v: float, rows: int, cols: int, foveation: float) -> np.ndarray:
+    """:func:`project_to_image` on the foveated grid: a point's azimuth and elevation are
+    unwarped to the fractional pixel index whose ray looks along them."""
+    b = (pts - position) @ rot
+    az = np.arctan2(b[:, 1], b[:, 0])
+    el = np.arctan2(-b[:, 2], np.hypot(b[:, 0], b[:, 1]))
+    out = np.empty((len(b), 2))
+    for j, (angle, half, n) in enumerate(((az, fov_h / 2, cols), (-el, fov_v / 2, rows))):
+        u = foveation_unwarp(angle / half, foveation)
+        out[:, j] = ((u + 1.0) / 2.0 * (n - 1) + 0.5) / n
+    bad = (b[:, 0] <= 0.0) | (out < 0.0).any(axis=1) | (out > 1.0).any(axis=1) | np.isnan(out).any(axis=1)
     out[bad] = np.nan
     return out
 
@@ -172,16 +243,22 @@ class RayCaster:
         max_range: ray length (m); farther surfaces read as 0.
         supersample: rays per pixel along each axis (``k``; ``k * k`` rays a pixel, see the
             module docstring); 1: one ray a pixel.
+        foveation: the foveated grid's ``k`` in [0, 1) (module docstring); 0: evenly spaced.
     """
 
     def __init__(self, rows: int = 19, cols: int = 33, fov_h_deg: float = 120.0,
-                 fov_v_deg: float = 60.0, max_range: float = 800.0, supersample: int = 1) -> None:
+                 fov_v_deg: float = 60.0, max_range: float = 800.0, supersample: int = 1,
+                 foveation: float = 0.0) -> None:
         if not (isinstance(supersample, int | np.integer) and supersample >= 1):
             raise ValueError(f"supersample must be a positive integer. Got {supersample!r}.")
+        if isinstance(foveation, bool) or not (isinstance(foveation, int | float | np.floating)
+                                               and 0.0 <= foveation < 1.0):
+            raise ValueError(f"foveation must be a number in [0, 1). Got {foveation!r}.")
         self.rows, self.cols, self.max_range = rows, cols, float(max_range)
         self.supersample = int(supersample)
+        self.foveation = float(foveation)
         self.dirs_body = supersampled_ray_directions(rows, cols, fov_h_deg, fov_v_deg,
-                                                     self.supersample)  # (n, 3)
+                                                     self.supersample, self.foveation)  # (n, 3)
         self._dirs32 = self.dirs_body.astype(np.float32)
         self._origins = np.zeros_like(self._dirs32)
         self._dists = np.full(len(self._dirs32), self.max_range, dtype=np.float32)
