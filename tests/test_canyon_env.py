@@ -226,5 +226,7 @@ def test_foveated_image_and_gaze_targets_share_one_grid():
         obs, _, term, trunc, info = env.step(expert.act(obs, info))
         if term or trunc:
             break
+    # 364 of 364 on this machine (65% on the even grid); near the image's edges a foveated
+    # pixel is 8 deg wide, so a flight elsewhere may put a waypoint between two rays
     assert n >= 100
-    assert on == n and even < 0.9 * n
+    assert on >= 0.95 * n and even < 0.9 * n

@@ -53,4 +53,5 @@ def test_value_range_and_check_finite():
     assert all(np.isnan(v) for v in value_range(torch.tensor([1.0, float("nan")])))
     with pytest.raises(ValueError, match=r"obs must be finite\. Got 1 NaN or inf"):
         check_finite("obs", torch.tensor([1.0, float("inf")], requires_grad=True))
-    assert check_finite("n", torch.tensor([1, 2])) is not None
+    ints = torch.tensor([1, 2])
+    assert check_finite("n", ints) is ints  # integer tensors are finite by construction

@@ -55,7 +55,7 @@ from guardian_policy.coop.solver.core import (
     solve_core,
 )
 from guardian_policy.coop.solver.fast import NumpyProblem, PersistentProxQP
-from guardian_policy.utils.checks import check_range, check_tensor
+from guardian_policy.utils.checks import check_finite, check_range, check_tensor
 
 __all__ = ["PATH_NAMES", "CooperativeQP", "QPResult", "QPStatus"]
 
@@ -232,7 +232,7 @@ class CooperativeQP(nn.Module):
             check_tensor(name, value, ndim=(2, 3), shape=(self.m,), finite=False)
         if Bsz is not None and value.shape[0] != Bsz:
             raise ValueError(f"{name} must have batch size {Bsz}. Got shape {tuple(value.shape)}.")
-        v = qp_args.finite(name, value.to(device="cpu", dtype=torch.float64))
+        v = check_finite(name, value.to(device="cpu", dtype=torch.float64))
         if v.ndim == 2:
             return v.unsqueeze(1).expand(-1, self.horizon, -1)
         if v.shape[1] != self.horizon:
@@ -273,7 +273,7 @@ class CooperativeQP(nn.Module):
         if intervention.shape[0] != Bsz:
             raise ValueError(f"intervention must have shape ({Bsz},). "
                              f"Got shape {tuple(intervention.shape)}.")
-        I = qp_args.finite("intervention", intervention.to(device="cpu", dtype=torch.float64))
+        I = check_finite("intervention", intervention.to(device="cpu", dtype=torch.float64))
         I_np = I.detach().numpy()
         if I_np.min() < 0 or I_np.max() > 1:
             raise ValueError(f"intervention must be in [0, 1]. Got values in "
@@ -287,7 +287,7 @@ class CooperativeQP(nn.Module):
                 check_tensor("x0", x0, ndim=2, shape=(self.n,), finite=False)
             if x0.shape[0] != Bsz:
                 raise ValueError(f"x0 must have shape ({Bsz}, {self.n}). Got {tuple(x0.shape)}.")
-            x0_w = qp_args.finite("x0", x0.to(device="cpu", dtype=torch.float64))
+            x0_w = check_finite("x0", x0.to(device="cpu", dtype=torch.float64))
         elif x0 is not None:
             raise ValueError("x0 must be None without a model (A, B, C). Got a tensor.")
         leaves = [u_R, u_G, I, *p.values()] + ([x0_w] if self.has_model else [])
@@ -326,8 +326,8 @@ class CooperativeQP(nn.Module):
         uG = _step_array(u_guardian, ((1, m), (1, H, m)))
         I = _step_array(intervention, ((1,),))
         x = _step_array(x0, ((1, self.n),)) if self.has_model else None
-        if uR is None or uG is None or I is None or (x is None) == self.has_model or (
-                not self.has_model and x0 is not None):
+        # a model needs a plain x0, none refuses one: the general path words either error
+        if uR is None or uG is None or I is None or (x is None if self.has_model else x0 is not None):
             return None
         I = float(I[0])
         # NaN or inf anywhere makes the sum non-finite (a finite overflow only costs the

@@ -7,10 +7,9 @@ returns one canonical shape with a leading batch dimension of 1 (shared) or ``B`
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
-from guardian_policy.utils.checks import check_finite, check_tensor
+from guardian_policy.utils.checks import check_tensor
 
 _WORK = torch.float64
 
@@ -108,10 +107,3 @@ def plain(t: object, ndims: tuple[int, ...], last: int | None) -> bool:
     accepted rank and last size."""
     return (isinstance(t, torch.Tensor) and t.dim() in ndims and t.is_floating_point()
             and t.numel() > 0 and (last is None or t.shape[-1] == last))
-
-
-def finite(name: str, t: torch.Tensor) -> torch.Tensor:
-    """``t`` (float64, CPU) if finite; the check runs in numpy (torch's costs ~10 us)."""
-    if not np.isfinite(t.detach().numpy()).all():
-        check_finite(name, t)
-    return t

@@ -93,7 +93,8 @@ class CoreResult:
     groups: list[Group] = field(default_factory=list)
 
 
-def _is_diagonal(P: np.ndarray) -> bool:
+def is_diagonal(P: np.ndarray) -> bool:
+    """Whether every ``(n, n)`` matrix of the batch ``P`` ``(B, n, n)`` is diagonal."""
     off = P.copy()
     off[:, np.arange(P.shape[-1]), np.arange(P.shape[-1])] = 0.0
     return not off.any()
@@ -168,7 +169,7 @@ def solve_core(P: np.ndarray, q: np.ndarray, lb: np.ndarray, ub: np.ndarray,
     groups: list[Group] = []
     todo = np.arange(Bsz)
     block = block_size(P, block) if (polish or shortcut) else 0
-    if closed_form and r == 0 and _is_diagonal(P):
+    if closed_form and r == 0 and is_diagonal(P):
         d = np.einsum("bii->bi", P)
         x_cf = -q / d
         x = np.clip(x_cf, lb, ub)

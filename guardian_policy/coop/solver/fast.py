@@ -21,6 +21,7 @@ from guardian_policy.coop.solver import batch as batch_qp
 from guardian_policy.coop.solver.active_set import block_entries
 from guardian_policy.coop.solver.batch import PROXQP_INF, BatchSolution, ProxQPSettings, _setup
 from guardian_policy.coop.solver.condensing import prediction_matrices
+from guardian_policy.coop.solver.core import is_diagonal
 
 _CACHE_KEYS = ("Q_h", "Q_G", "u_min", "u_max", "A", "B", "C", "y_min", "y_max")
 
@@ -68,8 +69,8 @@ class NumpyProblem:
             }
             m = parts["Q_h"].shape[-1]
             Qh, QG = parts["Q_h"], parts["Q_G"]
-            if "A" not in p and Qh.shape[0] == 1 and QG.shape[0] == 1 and all(
-                    not (w[0] - np.diag(np.diagonal(w[0]))).any() for w in (Qh, QG)):
+            if ("A" not in p and Qh.shape[0] == 1 and QG.shape[0] == 1
+                    and is_diagonal(Qh) and is_diagonal(QG)):
                 # no model and diagonal shared weights: the B = 1 step is the closed form
                 parts["diag"] = (np.tile(np.diagonal(Qh[0]), H), np.tile(np.diagonal(QG[0]), H))
             if "A" in p:

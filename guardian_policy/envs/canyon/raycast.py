@@ -66,8 +66,8 @@ def foveation_warp(u: np.ndarray, foveation: float) -> np.ndarray:
 def foveation_unwarp(s: float | np.ndarray, foveation: float) -> float | np.ndarray:
     """The ``u`` with ``w(u) = s`` (any real ``s``: ``w`` is odd and increasing on the
     reals), by Newton's method from ``u = s``: ``w' >= 1 - k > 0`` and ``w`` is convex for
-    ``u > 0``, so the iterates fall monotonically onto the root from above (by symmetry
-    from below for ``s < 0``)."""
+    ``u > 0`` (concave below), so after its first step Newton's iterates approach the root
+    monotonically from the far side of it."""
     k = float(foveation)
     u = s
     for _ in range(60):
@@ -137,15 +137,11 @@ def project_to_image(points_world: np.ndarray, position: np.ndarray, roll: float
     """
     rot = body_to_world(roll, pitch, heading) if rotation is None else rotation
     fov_h, fov_v = math.radians(fov_deg[0]), math.radians(fov_deg[1])
-    if foveation != 0.0:
-        return _project_foveated(np.asarray(points_world, dtype=np.float64).reshape(-1, 3),
-                                 np.asarray(position, dtype=np.float64), rot, fov_h, fov_v,
-                                 rows, cols, float(foveation))
     # Ray spacing as np.linspace spaces them (one ray: at the first angle).
     d_az = fov_h / (cols - 1) if cols > 1 else 1.0
     d_el = fov_v / (rows - 1) if rows > 1 else 1.0
     pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-    if len(pts) <= 4:
+    if len(pts) <= 4 and foveation == 0.0:
         # A few points (the env's gaze targets, every step): plain floats are cheaper
         # than a dozen numpy calls.
         out = np.full((len(pts), 2), np.nan)
@@ -166,26 +162,15 @@ def project_to_image(points_world: np.ndarray, position: np.ndarray, roll: float
     az = np.arctan2(b[:, 1], b[:, 0])
     el = np.arctan2(-b[:, 2], np.hypot(b[:, 0], b[:, 1]))
     out = np.empty((len(b), 2))
-    out[:, 0] = ((az + 0.5 * fov_h) / d_az + 0.5) / cols
-    out[:, 1] = ((0.5 * fov_v - el) / d_el + 0.5) / rows
+    if foveation == 0.0:
+        out[:, 0] = ((az + 0.5 * fov_h) / d_az + 0.5) / cols
+        out[:, 1] = ((0.5 * fov_v - el) / d_el + 0.5) / rows
+    else:  # the fractional pixel index whose foveated ray looks along each angle
+        for j, (angle, half, n) in enumerate(((az, fov_h / 2, cols), (-el, fov_v / 2, rows))):
+            u = foveation_unwarp(angle / half, float(foveation))
+            out[:, j] = ((u + 1.0) / 2.0 * (n - 1) + 0.5) / n
     bad = (b[:, 0] <= 0.0) | (out < 0.0).any(axis=1) | (out > 1.0).any(axis=1)
-    out[bad] = np.nan
-    return out
-
-
-def _project_foveated(pts: np.ndarray, position: np.ndarray, rot: np.ndarray, fov_h: float,
-                      fov_v: float, rows: int, cols: int, foveation: float) -> np.ndarray:
-    """:func:`project_to_image` on the foveated grid: a point's azimuth and elevation are
-    unwarped to the fractional pixel index whose ray looks along them."""
-    b = (pts - position) @ rot
-    az = np.arctan2(b[:, 1], b[:, 0])
-    el = np.arctan2(-b[:, 2], np.hypot(b[:, 0], b[:, 1]))
-    out = np.empty((len(b), 2))
-    for j, (angle, half, n) in enumerate(((az, fov_h / 2, cols), (-el, fov_v / 2, rows))):
-        u = foveation_unwarp(angle / half, foveation)
-        out[:, j] = ((u + 1.0) / 2.0 * (n - 1) + 0.5) / n
-    bad = (b[:, 0] <= 0.0) | (out < 0.0).any(axis=1) | (out > 1.0).any(axis=1) | np.isnan(out).any(axis=1)
-    out[bad] = np.nan
+    out[bad] = np.nan  # NaN points stay NaN: they fail no comparison but are not in view
     return out
 
 
