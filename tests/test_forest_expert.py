@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
-from guardian_policy.envs.forest.evaluate_expert import fly_expert
+from guardian_policy.envs.forest.evaluate_expert import InViewExpert, fly_expert
 from guardian_policy.envs.forest.expert import ForestExpert
 from guardian_policy.envs.forest.forest_target import ForestTargetEnv
 from guardian_policy.envs.forest.world import SEASONS, ForestParams, ForestWorld
@@ -73,3 +75,98 @@ def test_evaluate_summarizes_its_flights():
     assert res["success_rate"] == float(rec["success"])
     assert res["crash_rate"] == float(rec["crash"])
     assert res["flights"] == 1
+
+
+# ----------------------------------------------------------------- the in-view expert
+def _info(trees: list[tuple[float, float, float]], yaw: float = 0.0) -> dict:
+    rows = np.zeros((24, 4))
+    rows[: len(trees), :3] = np.reshape(trees, (-1, 3))
+    return {"obstacles": rows, "obstacles_num": len(trees), "position": np.array([0.0, 0.0, 1.8]),
+            "attitude": np.array([0.0, 0.0, yaw])}
+
+
+class _Recorder:
+    """A base pilot that keeps the trees it was told of."""
+
+    def __init__(self) -> None:
+        self.told: list[list[tuple[float, float]]] = []
+
+    def reset(self, seed=None) -> None:
+        self.told = []
+
+    def act(self, obs, info) -> np.ndarray:
+        rows = np.asarray(info["obstacles"])[: int(info["obstacles_num"])]
+        self.told.append([tuple(r) for r in rows[:, :2].tolist()])
+        return np.zeros(4, dtype=np.float32)
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=st.floats(-30, 30), y=st.floats(-30, 30), extent=st.floats(0.05, 1.5),
+       yaw=st.floats(-math.pi, math.pi), fov=st.floats(20.0, 170.0))
+def test_a_tree_is_shown_when_some_point_of_its_trunk_is_in_the_field_of_view(x, y, extent, yaw, fov):
+    dist = math.hypot(x, y)
+    assume(dist > extent + 0.05)
+    pilot = InViewExpert(_Recorder(), fov_deg=fov)
+    shown = bool(pilot.shown(_info([(x, y, extent)], yaw))[0])
+    # brute force: the bearings of 20,000 points on the trunk's circle against the boresight
+    a = np.linspace(0, 2 * np.pi, 20_000, endpoint=False)
+    bearings = np.arctan2(y + extent * np.sin(a), x + extent * np.cos(a)) - yaw
+    off = np.abs((bearings + np.pi) % (2 * np.pi) - np.pi)
+    nearest = float(off.min())
+    assume(abs(nearest - math.radians(fov) / 2) > 2e-3)  # the sampled circle resolves ~3e-4 rad
+    assert shown == (nearest <= math.radians(fov) / 2)
+
+
+def test_view_range_hides_far_trees_and_memory_keeps_a_tree_that_left_the_view():
+    base = _Recorder()
+    pilot = InViewExpert(base, fov_deg=90.0, view_range=10.0, memory_s=0.3, dt=0.1)
+    pilot.reset(0)
+    near, far = (5.0, 0.0, 0.3), (20.0, 0.0, 0.3)
+    pilot.act(None, _info([near, far], yaw=0.0))  # both ahead: only the near one resolved
+    assert base.told[-1] == [(5.0, 0.0)]
+    for _ in range(3):  # turned away: remembered 0.3 s = 3 steps
+        pilot.act(None, _info([near, far], yaw=math.pi))
+        assert base.told[-1] == [(5.0, 0.0)]
+    pilot.act(None, _info([near, far], yaw=math.pi))
+    assert base.told[-1] == []
+    pilot.reset(0)  # a new flight forgets
+    pilot.act(None, _info([near], yaw=math.pi))
+    assert base.told[-1] == []
+
+
+def test_in_view_expert_with_the_whole_horizon_flies_as_the_expert():
+    env = ForestTargetEnv(**TINY)
+    obs, info = env.reset(seed=10_002, options={"start": 1})
+    expert, limited = ForestExpert(), InViewExpert(ForestExpert(), fov_deg=360.0, dt=env.dt)
+    expert.reset(), limited.reset()
+    for _ in range(60):
+        a = expert.act(obs, info)
+        np.testing.assert_array_equal(limited.act(obs, info), a)
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+
+
+def test_in_view_expert_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="fov_deg"):
+        InViewExpert(ForestExpert(), fov_deg=0.0)
+    with pytest.raises(ValueError, match="view_range"):
+        InViewExpert(ForestExpert(), view_range=-1.0)
+    with pytest.raises(ValueError, match="memory_s"):
+        InViewExpert(ForestExpert(), memory_s=-1.0)
+
+
+def test_a_hidden_chair_is_searched_for_towards_the_side_it_was_last_seen_on():
+    base = _Recorder()
+    pilot = InViewExpert(base, fov_deg=90.0, memory_s=0.1, dt=0.1, hide_chair=True)
+    pilot.reset(0)
+    info = _info([], yaw=0.0)
+    info["target_position"] = np.array([10.0, 2.0, 0.0])  # ahead, a little left: shown
+    pilot.act(None, info)
+    assert len(base.told) == 1  # the base pilot flies while the chair is known
+    info["attitude"] = np.array([0.0, 0.0, -math.pi / 2])  # turned right: the chair is behind the left shoulder
+    pilot.act(None, info)  # remembered one step
+    assert len(base.told) == 2
+    a = pilot.act(None, info)
+    assert len(base.told) == 2  # unknown: the search, not the base pilot
+    assert a[0] == 0.0 and a[1] == 0.0 and a[3] == -1.0  # stopped, turning left (yaw rate right < 0)

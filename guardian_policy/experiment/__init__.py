@@ -14,6 +14,8 @@ are merged with :func:`merge_runs`, figures are drawn by the ``plot_*`` function
 - :mod:`~guardian_policy.experiment.merge`: merging run folders.
 - :mod:`~guardian_policy.experiment.report`: Markdown tables.
 - :mod:`~guardian_policy.experiment.plots`: PNG figures.
+- :mod:`~guardian_policy.experiment.attention_signals`: what the gaze and ``f_R``'s saliency
+  tell the switch of a distracted pilot and of a coming crash, on the same flights.
 """
 
 from guardian_policy.experiment.envs import PAPERS, experiment_env

@@ -8,12 +8,18 @@ the paper's protocol of four starts around the chair. Reports the success and cr
 rates, crash causes, time to the chair and path figures. The expert reads ``info`` only,
 so the image is rendered at a tiny size (``--resolution 18 32``) to save time: the
 flights do not depend on the resolution.
+
+``--in-view`` flies the expert knowing only the trees the camera has shown it
+(:class:`InViewExpert`: within ``--view-range`` m and the camera's horizontal field of view,
+remembered ``--memory`` s), and with ``--hide-chair`` the chair as well: the bound of a
+guardian that sees the forest through that camera and remembers it that long.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import math
 import time
 from typing import Any
 
@@ -24,6 +30,101 @@ from guardian_policy.envs.forest.expert import ForestExpert
 from guardian_policy.envs.forest.forest_target import ForestTargetEnv
 from guardian_policy.pilots.flight import Transition, fly
 from guardian_policy.utils.files import write_json
+
+CHAIR_RADIUS = 0.3
+"""m: the chair's half width, as the in-view test sees it."""
+
+
+class InViewExpert:
+    """A pilot that knows only what the camera has shown it: the trees, and the chair.
+
+    On each step a tree (a row of ``info["obstacles"]``) is shown when its axis lies within
+    ``view_range`` m of the drone and its trunk (``extent`` wide) overlaps the camera's
+    horizontal field of view ``fov_deg`` about the drone's yaw (the gimbal turns with it;
+    occlusion is not modelled, so this is an upper bound); a tree shown within the last
+    ``memory_s`` s stays known. The base pilot reads ``info`` with the other rows removed
+    (``obstacles_num`` counts those kept, nearest first). With ``hide_chair`` the chair is
+    known the same way (shown when within ``fov_deg``, remembered ``memory_s``); while it is
+    unknown the pilot searches for it as a person at the sticks would: it stops, holds
+    the base pilot's ``altitude`` and turns at full yaw rate towards the side it last saw
+    the chair on.
+
+    Args:
+        base: a pilot reading ``info["obstacles"]`` (:class:`ForestExpert`).
+        fov_deg: the camera's horizontal field of view (the env's ``fov_deg``, default 90).
+        view_range: the farthest a tree is resolved (m); inf: any distance.
+        memory_s: how long a tree (or the chair) that left the view stays known (s); 0: the
+            view alone.
+        dt: the control period (s) (the env's ``dt``).
+        hide_chair: the chair too is known only once shown.
+    """
+
+    def __init__(self, base: Any, fov_deg: float = 90.0, view_range: float = float("inf"),
+                 memory_s: float = 0.0, dt: float = 0.1, hide_chair: bool = False) -> None:
+        if not 0.0 < fov_deg <= 360.0:
+            raise ValueError(f"fov_deg must be in (0, 360]. Got {fov_deg}.")
+        if not view_range > 0:
+            raise ValueError(f"view_range must be a positive distance (m). Got {view_range}.")
+        if not (memory_s >= 0 and dt > 0):
+            raise ValueError(f"memory_s must be >= 0 and dt > 0. Got memory_s={memory_s}, dt={dt}.")
+        self.base, self.half_fov = base, np.radians(fov_deg) / 2
+        # steps a tree stays known after the last one that showed it (0.3 s / 0.1 s is 3, not 2.99..)
+        self.view_range, self.memory_steps, self.dt = float(view_range), math.floor(memory_s / dt + 1e-9), dt
+        self.hide_chair = bool(hide_chair)
+        self._forget()
+
+    def reset(self, seed: int | None = None) -> None:
+        self.base.reset(seed)
+        self._forget()
+
+    def _forget(self) -> None:
+        self._last_seen: dict[tuple[float, float], int] = {}
+        self._step = 0
+        self._chair_seen, self._chair_left = -math.inf, True  # the step it was last shown; on the left?
+
+    def _in_view(self, xy: np.ndarray, radius: np.ndarray, info: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """``(shown (K,) bool, left (K,) bool)`` of discs at ``xy`` (K, 2) of ``radius`` (K,) m."""
+        rel = xy - np.asarray(info["position"])[:2]
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        yaw = float(info["attitude"][2])
+        fwd = rel[:, 0] * np.cos(yaw) + rel[:, 1] * np.sin(yaw)
+        left = rel[:, 1] * np.cos(yaw) - rel[:, 0] * np.sin(yaw)
+        off = np.abs(np.arctan2(left, fwd))  # from the boresight
+        # a disc this near or nearer fills the view whatever its bearing
+        half_width = np.arcsin(np.minimum(radius / np.maximum(dist, 1e-9), 1.0))
+        return (dist <= self.view_range) & (off <= self.half_fov + half_width), left > 0
+
+    def shown(self, info: dict[str, Any]) -> np.ndarray:
+        """(n,) bool over the used rows of ``info["obstacles"]``: in view on this step."""
+        rows = np.asarray(info["obstacles"])[: int(info["obstacles_num"])]
+        return self._in_view(rows[:, :2], rows[:, 2], info)[0]
+
+    def act(self, observation: Any, info: dict[str, Any]) -> np.ndarray:
+        rows = np.asarray(info["obstacles"])
+        n = int(info["obstacles_num"])
+        for (x, y), seen in zip(rows[:n, :2].tolist(), self.shown(info).tolist(), strict=True):
+            if seen:
+                self._last_seen[(x, y)] = self._step
+        keep = [i for i, (x, y) in enumerate(rows[:n, :2].tolist())
+                if self._step - self._last_seen.get((x, y), -np.inf) <= self.memory_steps]
+        known = np.zeros_like(rows)
+        known[: len(keep)] = rows[keep]
+        if self.hide_chair:
+            chair = np.asarray(info["target_position"], dtype=np.float64)[None, :2]
+            seen, left = self._in_view(chair, np.array([CHAIR_RADIUS]), info)
+            if seen[0]:
+                self._chair_seen, self._chair_left = self._step, bool(left[0])
+        self._step += 1
+        if self.hide_chair and self._step - 1 - self._chair_seen > self.memory_steps:
+            return self._search(info)
+        return self.base.act(observation, {**info, "obstacles": known, "obstacles_num": len(keep)})
+
+    def _search(self, info: dict[str, Any]) -> np.ndarray:
+        """Stop, hold the altitude and turn towards the side the chair was last seen on."""
+        altitude, scale = getattr(self.base, "altitude", 1.8), getattr(self.base, "max_speed", (3.0, 1.5, 1.5))
+        up = 1.2 * (altitude - float(info["position"][2])) / float(scale[2])
+        yaw_rate_right = -1.0 if self._chair_left else 1.0
+        return np.clip(np.array([0.0, 0.0, up, yaw_rate_right]), -1.0, 1.0).astype(np.float32)
 
 
 def fly_expert(env: Any, expert: Any, seed: int, start: int,
@@ -55,8 +156,13 @@ def fly_expert(env: Any, expert: Any, seed: int, start: int,
 
 def evaluate(seeds: int = 20, first_seed: int = 0, starts: tuple[int, ...] = (0, 1, 2, 3),
              season: str | None = None, resolution: tuple[int, int] = (18, 32),
-             progress: bool = True, **expert_kwargs: Any) -> dict[str, Any]:
+             progress: bool = True, in_view: dict[str, float] | None = None,
+             **expert_kwargs: Any) -> dict[str, Any]:
     """Fly the expert from ``starts`` of ``seeds`` consecutive forests; summary figures.
+
+    ``in_view``: :class:`InViewExpert`'s ``view_range``, ``memory_s`` and ``hide_chair``
+    (the expert then knows only what the camera has shown it); None: every tree near the
+    drone, and the chair.
 
     Returns:
         dict with ``success_rate``, ``crash_rate``, ``timeout_rate``, ``crash_causes``
@@ -66,7 +172,9 @@ def evaluate(seeds: int = 20, first_seed: int = 0, starts: tuple[int, ...] = (0,
     if seeds < 1:
         raise ValueError(f"seeds must be a positive integer. Got {seeds}.")
     env = ForestTargetEnv(resolution=resolution, season=season)
-    expert = ForestExpert(**expert_kwargs)
+    expert: Any = ForestExpert(**expert_kwargs)
+    if in_view is not None:
+        expert = InViewExpert(expert, fov_deg=env.fov_deg[0], dt=env.dt, **in_view)
     records = []
     t0 = time.perf_counter()
     jobs = [(s, k) for s in range(first_seed, first_seed + seeds) for k in starts]
@@ -81,6 +189,7 @@ def evaluate(seeds: int = 20, first_seed: int = 0, starts: tuple[int, ...] = (0,
     causes = collections.Counter(r["crash_cause"] for r in records if r["crash_cause"])
     return {
         "seeds": [first_seed, first_seed + seeds - 1], "starts": list(starts), "flights": n,
+        "in_view": in_view,
         "success_rate": len(ok) / n,
         "crash_rate": sum(r["crash"] for r in records) / n,
         "timeout_rate": sum(r["truncated"] for r in records) / n,
@@ -101,13 +210,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--season", default=None, choices=["spring", "autumn", "winter"],
                     help="force a season (default: drawn per seed)")
     ap.add_argument("--resolution", type=int, nargs=2, default=(18, 32), metavar=("ROWS", "COLS"))
+    ap.add_argument("--in-view", action="store_true",
+                    help="the expert knows only the trees the camera has shown it")
+    ap.add_argument("--view-range", type=float, default=float("inf"),
+                    help="with --in-view: the farthest tree resolved (m; default any)")
+    ap.add_argument("--memory", type=float, default=0.0,
+                    help="with --in-view: seconds a tree that left the view stays known (default 0)")
+    ap.add_argument("--hide-chair", action="store_true",
+                    help="with --in-view: the chair too is known only once shown")
     ap.add_argument("--json", default=None, help="also write the figures to this file")
     ap.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = ap.parse_args(argv)
     res = evaluate(args.seeds, args.first_seed, season=args.season,
-                   resolution=tuple(args.resolution), progress=not args.no_progress)
+                   resolution=tuple(args.resolution), progress=not args.no_progress,
+                   in_view=({"view_range": args.view_range, "memory_s": args.memory, "hide_chair": args.hide_chair}
+                            if args.in_view else None))
     print(f"seeds {res['seeds'][0]}..{res['seeds'][1]} x starts {res['starts']}: "
-          f"{res['flights']} flights")
+          f"{res['flights']} flights" + (f", in view {res['in_view']}" if args.in_view else ""))
     print(f"success rate  {res['success_rate']:.3f}")
     print(f"crash rate    {res['crash_rate']:.3f}  causes {res['crash_causes']}")
     print(f"timeout rate  {res['timeout_rate']:.3f}")
