@@ -156,7 +156,7 @@ def fly_expert(env: Any, expert: Any, seed: int, start: int,
 
 def evaluate(seeds: int = 20, first_seed: int = 0, starts: tuple[int, ...] = (0, 1, 2, 3),
              season: str | None = None, resolution: tuple[int, int] = (18, 32),
-             progress: bool = True, in_view: dict[str, float] | None = None,
+             progress: bool = True, in_view: dict[str, Any] | None = None,
              **expert_kwargs: Any) -> dict[str, Any]:
     """Fly the expert from ``starts`` of ``seeds`` consecutive forests; summary figures.
 
