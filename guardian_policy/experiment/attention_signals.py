@@ -31,7 +31,6 @@ own center is unknown are left out (the switch then falls back to the pilot).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from dataclasses import dataclass
@@ -262,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{result['all']['steps']} steps; crash ahead = within {result['horizon_s']:g} s")
     print(format_figures(result))
     if args.json:
-        write_json(args.json, json.loads(json.dumps(result)))
+        write_json(args.json, result)
     return 0
 
 

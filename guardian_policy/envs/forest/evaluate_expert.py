@@ -69,7 +69,7 @@ class InViewExpert:
             raise ValueError(f"memory_s must be >= 0 and dt > 0. Got memory_s={memory_s}, dt={dt}.")
         self.base, self.half_fov = base, np.radians(fov_deg) / 2
         # steps a tree stays known after the last one that showed it (0.3 s / 0.1 s is 3, not 2.99..)
-        self.view_range, self.memory_steps, self.dt = float(view_range), math.floor(memory_s / dt + 1e-9), dt
+        self.view_range, self.memory_steps = float(view_range), math.floor(memory_s / dt + 1e-9)
         self.hide_chair = bool(hide_chair)
         self._forget()
 
