@@ -118,6 +118,18 @@ def test_foveation_unwarp_inverts_the_warp(u, k):
     assert foveation_warp(np.float64(1.0), k) == pytest.approx(1.0) and foveation_warp(np.float64(0.0), k) == 0.0
 
 
+@settings(max_examples=200, deadline=None)
+@given(s=st.lists(st.floats(-50.0, 50.0), min_size=1, max_size=5), k=st.floats(0.0, 0.95))
+def test_foveation_unwarp_is_the_same_for_floats_arrays_and_beside_nan(s, k):
+    """Each value is solved as if alone, to the iteration's tolerance: in plain floats, in
+    an array, and in an array that also holds a NaN (a point out of view), which stays NaN."""
+    alone = np.array([foveation_unwarp(float(x), k) for x in s])
+    np.testing.assert_allclose(foveation_unwarp(np.array(s), k), alone, rtol=1e-15, atol=1e-15)
+    with_nan = foveation_unwarp(np.array([*s, math.nan]), k)
+    np.testing.assert_allclose(with_nan[:-1], alone, rtol=1e-15, atol=1e-15)
+    assert math.isnan(with_nan[-1]) and math.isnan(foveation_unwarp(math.nan, k))
+
+
 def test_foveated_grid_is_finer_at_the_boresight_by_1_minus_k_and_coarser_at_the_edges():
     """Azimuth steps of the middle row: ``1 - k`` times the even grid's at the boresight
     (to second order in the step), ``1 + 2 k`` at the edges; the field of view is kept."""

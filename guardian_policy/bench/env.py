@@ -15,6 +15,10 @@ Any other registered env (``guardian-policy bench env ID``, ``ID`` a gymnasium i
 ``GUARDIAN_POLICY_ENV_MODULES`` lists) is timed the same way with its EnvSpec's expert
 flying: steps and resets per second, wall clock and CPU, with no split.
 
+``--ray-foveation 0 0.6`` times CanyonRun on each ray grid in turn in the same process
+(0: the evenly spaced grid; ``k > 0``: the env's foveated grid ``ray_foveation=k``), one
+table each.
+
 ``--batch 1 8 50`` adds the batched CanyonRun (:mod:`guardian_policy.envs.canyon.vector`):
 aircraft-steps per CPU-second of ``vec.step`` for each ``N`` beside the single env's
 ``env.step``, in interleaved rounds of the same process (ranges over the rounds), with
@@ -44,12 +48,13 @@ ENVS = ("canyon",)
 
 
 def bench_canyon(steps: int = 5000, seed: int = 0, control_rate: float = 20.0,
-                 mode: str = "regular", resets: int = 5) -> dict[str, Any]:
-    """Benchmark CanyonRun; returns the figures printed by :func:`main`."""
+                 mode: str = "regular", resets: int = 5, ray_foveation: float = 0.0) -> dict[str, Any]:
+    """Benchmark CanyonRun (on the ray grid ``ray_foveation``, the env's argument); returns
+    the figures printed by :func:`main`."""
     if steps < 1 or resets < 1:
         raise ValueError(f"steps and resets must be positive. Got steps={steps}, "
                          f"resets={resets}.")
-    env = CanyonRunEnv(mode=mode, control_rate=control_rate)
+    env = CanyonRunEnv(mode=mode, control_rate=control_rate, ray_foveation=ray_foveation)
     expert = CanyonExpert(rate_hz=control_rate)
     # Reset cost, first reset excluded (imports, first Embree device).
     env.reset(seed=seed)
@@ -79,7 +84,7 @@ def bench_canyon(steps: int = 5000, seed: int = 0, control_rate: float = 20.0,
         "steps_per_cpu_s": n / cpu_step, "step_cpu_us": cpu_step / n * 1e6,
         "fdm_us": fdm_us, "raycast_us": ray_us, "rest_us": step_us - fdm_us - ray_us,
         "fdm_steps_per_control_step": env.aircraft.n_sub, "reset_ms": reset_ms,
-        "rays": env.caster.rows * env.caster.cols,
+        "rays": env.caster.rows * env.caster.cols, "ray_foveation": float(ray_foveation),
     }
 
 
@@ -235,7 +240,8 @@ def _table(res: dict[str, Any]) -> str:
         ("reset", f"{res['reset_ms']:.1f} ms"),
         ("steps / episodes", f"{res['steps']} / {res['episodes']}"),
     ]
-    return _kv_table(f"CanyonRun-v0 ({res['mode']}, {res['control_rate_hz']:g} Hz)", rows)
+    grid = "even ray grid" if res["ray_foveation"] == 0.0 else f"ray_foveation={res['ray_foveation']:g}"
+    return _kv_table(f"CanyonRun-v0 ({res['mode']}, {res['control_rate_hz']:g} Hz, {grid})", rows)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -252,15 +258,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--batch", type=int, nargs="+", default=None, metavar="N",
                     help="also the batched CanyonRun of these sizes (e.g. 1 8 50), side by side")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of --batch")
+    ap.add_argument("--ray-foveation", type=float, nargs="+", default=[0.0], metavar="K",
+                    help="CanyonRun's ray grids to time in turn (0: even; default 0)")
     args = ap.parse_args(argv)
     if args.env not in ENVS:
-        if args.batch:
-            ap.error(f"--batch is CanyonRun's (env canyon). Got env {args.env!r}.")
+        if args.batch or args.ray_foveation != [0.0]:
+            ap.error(f"--batch and --ray-foveation are CanyonRun's (env canyon). Got env {args.env!r}.")
         res = bench_registered(args.env, args.steps, args.seed, args.resets)
         print(_registered_table(res))
         return res
-    res = bench_canyon(args.steps, args.seed, args.control_rate, args.mode, args.resets)
-    print(_table(res))
+    for k in args.ray_foveation:
+        if not 0.0 <= k < 1.0:
+            ap.error(f"--ray-foveation must be in [0, 1). Got {k:g}.")
+    grids = [bench_canyon(args.steps, args.seed, args.control_rate, args.mode, args.resets, k)
+             for k in args.ray_foveation]
+    print("\n\n".join(_table(g) for g in grids))
+    res = grids[0] if len(grids) == 1 else {**grids[0], "grids": grids}
     if args.batch:
         res["batch"] = bench_canyon_batch(tuple(args.batch), args.steps, args.seed,
                                           args.control_rate, args.mode, args.rounds)

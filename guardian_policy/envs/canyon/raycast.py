@@ -67,15 +67,30 @@ def foveation_unwarp(s: float | np.ndarray, foveation: float) -> float | np.ndar
     """The ``u`` with ``w(u) = s`` (any real ``s``: ``w`` is odd and increasing on the
     reals), by Newton's method from ``u = s``: ``w' >= 1 - k > 0`` and ``w`` is convex for
     ``u > 0`` (concave below), so after its first step Newton's iterates approach the root
-    monotonically from the far side of it."""
+    monotonically from the far side of it. A NaN ``s`` (a point out of view) stays NaN
+    and does not hold the others' iteration. A Python float is solved in plain floats (the
+    env projects a few points every step), with the same arithmetic as an array."""
     k = float(foveation)
+    if isinstance(s, float):
+        u = s
+        for _ in range(60):
+            step = _newton_step(u, s, k)
+            u = u - step
+            if not abs(step) > 1e-15 * max(1.0, abs(u)):  # NaN compares False
+                break
+        return u
     u = s
     for _ in range(60):
-        step = (u * ((1.0 - k) + k * u * u) - s) / ((1.0 - k) + 3.0 * k * u * u)
+        step = _newton_step(u, s, k)
         u = u - step
-        if np.all(np.abs(step) <= 1e-15 * np.maximum(1.0, np.abs(u))):
+        if not np.any(np.abs(step) > 1e-15 * np.maximum(1.0, np.abs(u))):
             break
     return u
+
+
+def _newton_step(u: float | np.ndarray, s: float | np.ndarray, k: float) -> float | np.ndarray:
+    """Newton's step ``(w(u) - s) / w'(u)`` of :func:`foveation_unwarp`."""
+    return (u * ((1.0 - k) + k * u * u) - s) / ((1.0 - k) + 3.0 * k * u * u)
 
 
 def _axis_angles(n: int, fov_deg: float, foveation: float, k: int, descending: bool
@@ -141,20 +156,26 @@ def project_to_image(points_world: np.ndarray, position: np.ndarray, roll: float
     d_az = fov_h / (cols - 1) if cols > 1 else 1.0
     d_el = fov_v / (rows - 1) if rows > 1 else 1.0
     pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-    if len(pts) <= 4 and foveation == 0.0:
+    if len(pts) <= 4:
         # A few points (the env's gaze targets, every step): plain floats are cheaper
         # than a dozen numpy calls.
         out = np.full((len(pts), 2), np.nan)
         px, py, pz = float(position[0]), float(position[1]), float(position[2])
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot.tolist()
+        k = float(foveation)
         for i, (x, y, z) in enumerate(pts.tolist()):
             x, y, z = x - px, y - py, z - pz
             bx, by, bz = (x * r00 + y * r10 + z * r20, x * r01 + y * r11 + z * r21,
                           x * r02 + y * r12 + z * r22)
             if not bx > 0.0:  # behind, or NaN
                 continue
-            u = ((math.atan2(by, bx) + 0.5 * fov_h) / d_az + 0.5) / cols
-            v = ((0.5 * fov_v - math.atan2(-bz, math.hypot(bx, by))) / d_el + 0.5) / rows
+            az, el = math.atan2(by, bx), math.atan2(-bz, math.hypot(bx, by))
+            if k == 0.0:
+                u = ((az + 0.5 * fov_h) / d_az + 0.5) / cols
+                v = ((0.5 * fov_v - el) / d_el + 0.5) / rows
+            else:  # as the array path below
+                u = ((foveation_unwarp(az / (fov_h / 2), k) + 1.0) / 2.0 * (cols - 1) + 0.5) / cols
+                v = ((foveation_unwarp(-el / (fov_v / 2), k) + 1.0) / 2.0 * (rows - 1) + 0.5) / rows
             if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0:
                 out[i] = u, v
         return out
