@@ -72,25 +72,18 @@ def foveation_unwarp(s: float | np.ndarray, foveation: float) -> float | np.ndar
     env projects a few points every step), with the same arithmetic as an array."""
     k = float(foveation)
     if isinstance(s, float):
-        u = s
-        for _ in range(60):
-            step = _newton_step(u, s, k)
-            u = u - step
-            if not abs(step) > 1e-15 * max(1.0, abs(u)):  # NaN compares False
-                break
-        return u
+        def converged(step: float, u: float) -> bool:
+            return not abs(step) > 1e-15 * max(1.0, abs(u))  # NaN compares False
+    else:
+        def converged(step: np.ndarray, u: np.ndarray) -> bool:
+            return not np.any(np.abs(step) > 1e-15 * np.maximum(1.0, np.abs(u)))
     u = s
     for _ in range(60):
-        step = _newton_step(u, s, k)
+        step = (u * ((1.0 - k) + k * u * u) - s) / ((1.0 - k) + 3.0 * k * u * u)
         u = u - step
-        if not np.any(np.abs(step) > 1e-15 * np.maximum(1.0, np.abs(u))):
+        if converged(step, u):
             break
     return u
-
-
-def _newton_step(u: float | np.ndarray, s: float | np.ndarray, k: float) -> float | np.ndarray:
-    """Newton's step ``(w(u) - s) / w'(u)`` of :func:`foveation_unwarp`."""
-    return (u * ((1.0 - k) + k * u * u) - s) / ((1.0 - k) + 3.0 * k * u * u)
 
 
 def _axis_angles(n: int, fov_deg: float, foveation: float, k: int, descending: bool
