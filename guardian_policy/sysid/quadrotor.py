@@ -74,6 +74,7 @@ from guardian_policy.envs.forest.spec import FOREST_TARGET_ID
 from guardian_policy.pilots.flight import Transition
 from guardian_policy.pilots.flight import fly as fly_commands
 from guardian_policy.sysid import identification
+from guardian_policy.utils.angles import wrap_angle
 
 MODEL_PATH = MODELS_DIR / "quadrotor_hummingbird.json"
 STATE_NAMES = ("forward_m", "right_m", "height_m", "v_forward_m_s", "v_right_m_s", "v_up_m_s",
@@ -150,7 +151,7 @@ def frozen_frame_states(flight: dict[str, np.ndarray], start: int, steps: int) -
     yaw0 = att[0, 2]
     cy, sy = math.cos(yaw0), math.sin(yaw0)
     d = p[:, :2] - p[0, :2]
-    dyaw = (att[:, 2] - yaw0 + math.pi) % (2 * math.pi) - math.pi
+    dyaw = wrap_angle(att[:, 2] - yaw0)
     return np.stack([cy * d[:, 0] + sy * d[:, 1], sy * d[:, 0] - cy * d[:, 1], p[:, 2],
                      cy * v[:, 0] + sy * v[:, 1], sy * v[:, 0] - cy * v[:, 1], v[:, 2],
                      -dyaw, att[:, 0], att[:, 1]], axis=1)

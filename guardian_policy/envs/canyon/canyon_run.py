@@ -22,6 +22,7 @@ from guardian_policy.envs.canyon.world import (
 )
 from guardian_policy.envs.gaze import visible_targets
 from guardian_policy.keys import ENV_STATE_KEY
+from guardian_policy.utils.angles import wrap_angle
 from guardian_policy.utils.checks import check_action
 
 WAYPOINT_REWARD = 0.5
@@ -36,10 +37,6 @@ STATE_KEYS = ("airspeed", "height", "roll", "pitch", "heading_error", "lateral_o
 _DEFAULTS = {"f16": (9000.0, 500.0), "c172x": (3500.0, 250.0)}  # flight distance, spacing
 OPTION_KEYS: tuple[str, ...] = ()  # reset(options=...) keys understood
 _START_BACK = 150.0  # the settling flight of the reset starts this far behind s = 0 (m)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class CanyonRunEnv(gym.Env):
@@ -432,7 +429,7 @@ class CanyonRunEnv(gym.Env):
         """The observation of ray image ``img`` ``(3, rows, cols)`` and the aircraft's state."""
         ac = self.aircraft
         state = np.array([ac.airspeed / ac.cruise_speed, self._h / self._depth, ac.roll,
-                          ac.pitch, _wrap(ac.heading - self._psi_c), self._e / self._hw, ac.gamma,
+                          ac.pitch, wrap_angle(ac.heading - self._psi_c), self._e / self._hw, ac.gamma,
                           ac.p, ac.q], dtype=np.float32)
         np.minimum(np.maximum(state, -STATE_LIMIT, out=state), STATE_LIMIT, out=state)  # np.clip, cheaper
         self._last_obs = {IMAGE_KEY: img, ENV_STATE_KEY: state}

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from guardian_policy.envs.canyon.aircraft import NZ_PULL, NZ_PUSH, P_MAX, G
+from guardian_policy.utils.angles import wrap_angle
 
 _LEVELS = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
 _SPACING = 50.0  # m between info["centerline_ahead"] points
@@ -308,7 +309,7 @@ class CanyonExpert:
         psi_c = float(info["canyon_heading"])
         course = math.atan2(vel[0], vel[1])
         vg = math.hypot(vel[0], vel[1])
-        chi = (course - psi_c + math.pi) % (2 * math.pi) - math.pi
+        chi = wrap_angle(course - psi_c)
         s_dot, e_dot, z_dot = vg * math.cos(chi), vg * math.sin(chi), float(vel[2])
 
         i0 = _BEHIND / _GRID_DS  # grid index of the aircraft
@@ -334,7 +335,7 @@ class CanyonExpert:
                              info["centerline_ahead"][:, :2]])
         seg = np.diff(xy, axis=0)
         heads = np.arctan2(seg[:, 0], seg[:, 1])
-        dk = (np.diff(heads) + math.pi) % (2 * math.pi) - math.pi
+        dk = wrap_angle(np.diff(heads))
         kap = dk / _SPACING  # at 50, 100, ... m ahead
         d_prev = s_dot * self.preview_s
         kappa = float(np.interp(d_prev, _SPACING * np.arange(1, len(kap) + 1), kap))

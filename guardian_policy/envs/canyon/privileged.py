@@ -32,6 +32,7 @@ import numpy as np
 
 from guardian_policy.envs.canyon.canyon_run import CENTERLINE_AHEAD
 from guardian_policy.envs.canyon.world import MAX_BOXES_PER_OBSTACLE
+from guardian_policy.utils.angles import wrap_angle
 
 PRIVILEGED_SIZE = 11 + 6 * MAX_BOXES_PER_OBSTACLE + 4 + 2 * CENTERLINE_AHEAD
 """Entries of :func:`privileged_state` (59)."""
@@ -50,7 +51,7 @@ def privileged_state(info: Mapping[str, Any]) -> np.ndarray:
     s, e, h = (float(x) for x in info["canyon_frame"])
     half, depth = max(float(info["half_width"]), 1.0), max(float(info["canyon_depth"]), 1.0)
     roll, pitch, heading = (float(x) for x in info["attitude"])
-    head_err = (heading - float(info["canyon_heading"]) + math.pi) % (2 * math.pi) - math.pi
+    head_err = wrap_angle(heading - float(info["canyon_heading"]))
     out = np.zeros(PRIVILEGED_SIZE, np.float64)
     out[:6] = (e / half, head_err, h / depth, roll, pitch, float(info["airspeed"]) / _CRUISE)
     kind = int(info["obstacle_kind"])

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from guardian_policy.utils.angles import wrap_angle
+
 G = 9.81
 I_MAX = 3.0  # m/s^2, clamp of the velocity integral
 YAW_LEAD = 0.5  # rad, the yaw setpoint stays this close to the actual yaw
@@ -68,10 +70,6 @@ def rot_to_quat(r: np.ndarray) -> np.ndarray:
         q = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s]
     q = np.array(q)
     return q / np.linalg.norm(q)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class Drone:
@@ -169,7 +167,7 @@ class Drone:
         f = self.mass * (a + np.array([0.0, 0.0, G]))
         b3 = self.rotation[:, 2]
         thrust = float(f @ b3)
-        self._yaw_sp = self.yaw + max(-YAW_LEAD, min(YAW_LEAD, _wrap(
+        self._yaw_sp = self.yaw + max(-YAW_LEAD, min(YAW_LEAD, wrap_angle(
             self._yaw_sp + yaw_rate * self.sub_dt - self.yaw)))
         b3_des = f / np.linalg.norm(f)
         c1 = np.array([math.cos(self._yaw_sp), math.sin(self._yaw_sp), 0.0])

@@ -25,9 +25,7 @@ from typing import Any
 
 import numpy as np
 
-
-def _wrap(a: np.ndarray | float) -> np.ndarray | float:
-    return (a + np.pi) % (2 * np.pi) - np.pi
+from guardian_policy.utils.angles import wrap_angle
 
 
 class ForestExpert:
@@ -64,7 +62,7 @@ class ForestExpert:
         self.max_speed = np.asarray(max_speed, dtype=np.float64)
         self.max_yaw_rate = math.radians(max_yaw_rate_deg)
         a = 2 * np.pi * np.arange(n_dirs) / n_dirs
-        self._offsets = _wrap(a)  # (D,) relative to the chair's bearing
+        self._offsets = wrap_angle(a)  # (D,) relative to the chair's bearing
         self._prev: float | None = None
 
     @classmethod
@@ -120,7 +118,7 @@ class ForestExpert:
         need = min(self.lookahead, max(dist - 0.5, 0.5))
         cost = np.abs(self._offsets)
         if self._prev is not None:
-            cost = cost + self.smooth * np.abs(_wrap(headings - self._prev))
+            cost = cost + self.smooth * np.abs(wrap_angle(headings - self._prev))
         ok = free >= need
         j = int(np.argmin(np.where(ok, cost, np.inf))) if ok.any() else int(np.argmax(free))
         heading = float(headings[j])
@@ -133,7 +131,7 @@ class ForestExpert:
         speed = min(speed, 0.8 * max(dist - self.stop_radius, 0.0) + 0.1)
         vh = float(np.hypot(v[0], v[1]))
         if vh > 0.3:
-            turn = abs(_wrap(heading - math.atan2(v[1], v[0])))
+            turn = abs(wrap_angle(heading - math.atan2(v[1], v[0])))
             speed *= 0.4 + 0.6 * max(math.cos(turn), 0.0)
         if not ok.any():
             speed = min(speed, 0.5)
@@ -149,7 +147,7 @@ class ForestExpert:
         cmd[:2] /= k
 
         face = bearing if dist < self.face_chair_within else heading
-        yaw_err = float(_wrap(face - yaw))  # counter-clockwise positive
+        yaw_err = float(wrap_angle(face - yaw))  # counter-clockwise positive
         yaw_rate_right = -2.0 * yaw_err
         out = np.array([cmd[0], cmd[1], cmd[2], yaw_rate_right / self.max_yaw_rate])
         return np.clip(out, -1.0, 1.0).astype(np.float32)

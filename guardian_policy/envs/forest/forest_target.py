@@ -15,6 +15,7 @@ from guardian_policy.envs.forest.drone import VEHICLES, Drone
 from guardian_policy.envs.forest.mesh import scene_mesh
 from guardian_policy.envs.forest.world import N_STARTS, SEASONS, ForestWorld
 from guardian_policy.envs.gaze import visible_targets
+from guardian_policy.utils.angles import wrap_angle
 from guardian_policy.utils.checks import check_action
 
 PROGRESS_REWARD = 1.0  # per metre of horizontal distance to the chair closed
@@ -31,10 +32,6 @@ GAZE_PATH_S = 2.0
 GAZE_KEYS = ("waypoint", "threat", "path")
 SIM_RATE = 50.0  # Hz: RotorPy steps (and flight-controller updates) at least this often
 OPTION_KEYS = ("start", "season", "position", "yaw")
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class ForestTargetEnv(gym.Env):
@@ -426,7 +423,7 @@ class ForestTargetEnv(gym.Env):
         state = np.array([
             (cy * tx + sy * ty) / 10.0, (sy * tx - cy * ty) / 10.0, p[2],
             cy * v[0] + sy * v[1], sy * v[0] - cy * v[1], v[2], d.roll, d.pitch,
-            -_wrap(bearing - d.yaw), -float(d.body_rates[2]), self._dist / 10.0,
+            -wrap_angle(bearing - d.yaw), -float(d.body_rates[2]), self._dist / 10.0,
         ], dtype=np.float32)
         np.clip(state, -STATE_LIMIT, STATE_LIMIT, out=state)
         self._last_obs = {"image": img, "state": state}
