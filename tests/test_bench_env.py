@@ -20,7 +20,7 @@ def test_each_ray_grid_is_timed_on_its_own_env(capsys):
 @pytest.mark.parametrize("argv, message", [
     (["canyon", "--ray-foveation", "1.0"], "--ray-foveation must be in [0, 1). Got 1."),
     (["guardian_policy/ForestTarget-v0", "--ray-foveation", "0.6"],
-     "--batch and --ray-foveation are CanyonRun's"),
+     "--ray-foveation is CanyonRun's (env canyon). Got env 'guardian_policy/ForestTarget-v0'."),
 ])
 def test_a_bad_ray_grid_is_refused_by_name(argv, message, capsys):
     with pytest.raises(SystemExit):

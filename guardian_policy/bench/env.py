@@ -262,8 +262,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     help="CanyonRun's ray grids to time in turn (0: even; default 0)")
     args = ap.parse_args(argv)
     if args.env not in ENVS:
-        if args.batch or args.ray_foveation != [0.0]:
-            ap.error(f"--batch and --ray-foveation are CanyonRun's (env canyon). Got env {args.env!r}.")
+        for name, given in (("--batch", bool(args.batch)), ("--ray-foveation", args.ray_foveation != [0.0])):
+            if given:
+                ap.error(f"{name} is CanyonRun's (env canyon). Got env {args.env!r}.")
         res = bench_registered(args.env, args.steps, args.seed, args.resets)
         print(_registered_table(res))
         return res
