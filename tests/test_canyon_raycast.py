@@ -122,11 +122,20 @@ def test_foveation_unwarp_inverts_the_warp(u, k):
 @given(s=st.lists(st.floats(-50.0, 50.0), min_size=1, max_size=5), k=st.floats(0.0, 0.95))
 def test_foveation_unwarp_is_the_same_for_floats_arrays_and_beside_nan(s, k):
     """Each value is solved as if alone, to the iteration's tolerance: in plain floats, in
-    an array, and in an array that also holds a NaN (a point out of view), which stays NaN."""
+    an array, and in an array that also holds a NaN (a point out of view), which stays NaN.
+    The NaN does not change when the iteration stops: the others come out bit for bit as
+    in the array without it (were it to hold the iteration, values that settle into a
+    one-ulp cycle, as s = (4.146, -20.03, -7.731) at k = 0.82 do, would come out differently)."""
+    # that example, which the code that let a NaN hold the iteration got wrong
+    ex = np.array([4.14612202, -20.02881095, -7.73127788])
+    np.testing.assert_array_equal(foveation_unwarp(np.array([*ex, math.nan]), 0.8200199762323922)[:-1],
+                                  foveation_unwarp(ex, 0.8200199762323922))
     alone = np.array([foveation_unwarp(float(x), k) for x in s])
-    np.testing.assert_allclose(foveation_unwarp(np.array(s), k), alone, rtol=1e-15, atol=1e-15)
+    array = foveation_unwarp(np.array(s), k)
+    np.testing.assert_allclose(array, alone, rtol=1e-15, atol=1e-15)
     with_nan = foveation_unwarp(np.array([*s, math.nan]), k)
     np.testing.assert_allclose(with_nan[:-1], alone, rtol=1e-15, atol=1e-15)
+    np.testing.assert_array_equal(with_nan[:-1], array)
     assert math.isnan(with_nan[-1]) and math.isnan(foveation_unwarp(math.nan, k))
 
 

@@ -22,7 +22,8 @@ table each.
 ``--batch 1 8 50`` adds the batched CanyonRun (:mod:`guardian_policy.envs.canyon.vector`):
 aircraft-steps per CPU-second of ``vec.step`` for each ``N`` beside the single env's
 ``env.step``, in interleaved rounds of the same process (ranges over the rounds), with
-the autoresets' time left out as the single env's resets are.
+the autoresets' time left out as the single env's resets are; with one ``--ray-foveation``
+grid, on that grid.
 """
 
 from __future__ import annotations
@@ -182,9 +183,10 @@ def _vector_round(vec: Any, experts: list, seed: int, steps: int) -> float:
 
 
 def bench_canyon_batch(batches: tuple[int, ...] = (1, 8, 50), steps: int = 1500, seed: int = 0,
-                       control_rate: float = 20.0, mode: str = "regular", rounds: int = 3
-                       ) -> dict[str, Any]:
-    """Single CanyonRun against the batched one of each ``N`` in ``batches``, side by side.
+                       control_rate: float = 20.0, mode: str = "regular", rounds: int = 3,
+                       ray_foveation: float = 0.0) -> dict[str, Any]:
+    """Single CanyonRun against the batched one of each ``N`` in ``batches``, side by side,
+    all on the ray grid ``ray_foveation``.
 
     Returns ``single`` (steps per CPU-s, one per round) and per ``N``: aircraft-steps per
     CPU-s per round and their ratios to the single env's in the same round.
@@ -192,9 +194,10 @@ def bench_canyon_batch(batches: tuple[int, ...] = (1, 8, 50), steps: int = 1500,
     if steps < 1 or rounds < 1 or not batches or min(batches) < 1:
         raise ValueError(f"steps, rounds and every batch must be positive. Got steps={steps}, "
                          f"rounds={rounds}, batches={batches}.")
-    env = CanyonRunEnv(mode=mode, control_rate=control_rate)
+    kw = {"mode": mode, "control_rate": control_rate, "ray_foveation": ray_foveation}
+    env = CanyonRunEnv(**kw)
     expert = CanyonExpert(rate_hz=control_rate)
-    vecs = {n: CanyonVectorEnv(n, mode=mode, control_rate=control_rate) for n in batches}
+    vecs = {n: CanyonVectorEnv(n, **kw) for n in batches}
     experts = {n: [CanyonExpert(rate_hz=control_rate) for _ in range(n)] for n in batches}
     _single_round(env, expert, seed, 50)  # warm-up: imports, first Embree device
     single: list[float] = []
@@ -271,13 +274,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for k in args.ray_foveation:
         if not 0.0 <= k < 1.0:
             ap.error(f"--ray-foveation must be in [0, 1). Got {k:g}.")
+    if args.batch and len(args.ray_foveation) > 1:
+        ap.error(f"--batch times one ray grid: give one --ray-foveation with it. Got {args.ray_foveation}.")
     grids = [bench_canyon(args.steps, args.seed, args.control_rate, args.mode, args.resets, k)
              for k in args.ray_foveation]
     print("\n\n".join(_table(g) for g in grids))
     res = grids[0] if len(grids) == 1 else {**grids[0], "grids": grids}
     if args.batch:
         res["batch"] = bench_canyon_batch(tuple(args.batch), args.steps, args.seed,
-                                          args.control_rate, args.mode, args.rounds)
+                                          args.control_rate, args.mode, args.rounds,
+                                          args.ray_foveation[0])
         print()
         print(_batch_table(res["batch"]))
     return res
