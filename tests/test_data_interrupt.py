@@ -70,13 +70,18 @@ def test_sigint_and_sigterm_keep_completed_episodes(tmp_path):
     roots = {signal.SIGINT: tmp_path / "int", signal.SIGTERM: tmp_path / "term"}
     procs = {s: _start(r) for s, r in roots.items()}  # both at once: the test takes one startup
     sent: dict[int, bool] = dict.fromkeys(procs, False)
+    # each recorder gets its own clock: a sleep for one would delay the other's signal
+    # past the end of its third episode
+    due: dict[int, float] = {}
     deadline = time.monotonic() + 60
     while not all(sent.values()) and time.monotonic() < deadline:
+        now = time.monotonic()
         for s, p in procs.items():
-            if not sent[s] and _episodes_written(roots[s]) >= 2:
+            if s not in due and _episodes_written(roots[s]) >= 2:
                 # into the third episode: it lasts at least 0.5 s (sleeps only grow under
                 # load), and half of that leaves the second one's commit time to finish
-                time.sleep(0.25)
+                due[s] = now + 0.25
+            if not sent[s] and s in due and now >= due[s]:
                 p.send_signal(s)
                 sent[s] = True
             if p.poll() is not None and not sent[s]:
