@@ -137,6 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except (FileNotFoundError, FileExistsError, ValueError) as err:
+        # a bad argument or folder, named by the check that caught it: as the recipe
+        # commands say it (guardian_policy.utils.recipes), without a traceback
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -70,3 +70,14 @@ def test_bad_inputs_name_the_argument():
         gaze_to_map(torch.zeros(1, 2), None, (4, 4), sigma=0.0)
     with pytest.raises(ValueError, match=r"points must have shape"):
         gaze_to_map(torch.zeros(1, 3), None, (4, 4))
+
+
+def test_center_of_a_map_with_gradient_is_differentiable():
+    """A soft switch trains through the centers: d center_x / d w_j = (x_j - center_x) / mass,
+    here for one row."""
+    w = torch.tensor([[[1.0, 2.0, 1.0, 4.0]]], dtype=torch.float64, requires_grad=True)
+    c = attention_center(w)
+    c[0, 0].backward()
+    xs = (torch.arange(4, dtype=torch.float64) + 0.5) / 4
+    expect = (xs - c[0, 0].detach()) / w.detach().sum()
+    torch.testing.assert_close(w.grad[0, 0], expect, rtol=1e-12, atol=1e-15)
