@@ -47,7 +47,7 @@ from guardian_policy.experiment.config import ExperimentConfig
 from guardian_policy.experiment.envs import experiment_env
 from guardian_policy.experiment.runner import (
     Cell,
-    _CellController,
+    CellController,
     build_policy,
     load_models,
     make_env,
@@ -84,7 +84,7 @@ class StepLog:
         return cls([[] for _ in range(n)], [[] for _ in range(n)], [[] for _ in range(n)])
 
 
-class _SignalController(_CellController):
+class _SignalController(CellController):
     """A pilot-alone cell whose every step also runs ``f_R`` and logs both distances."""
 
     def __init__(self, *args: Any, f_R: Any, max_stale_s: float, **kwargs: Any) -> None:

@@ -194,10 +194,24 @@ class _Episode:
              "events": []} if trace else None)
 
 
-class _CellController:
+class CellController:
     """A cell's pilots and its batched shared-autonomy policy as one controller of the
     lockstep flight loop (:func:`~guardian_policy.pilots.flight.fly_lockstep`): the
-    pilots act, then the policy decides every flight's applied control at once."""
+    pilots act, then the policy decides every flight's applied control at once.
+
+    Args:
+        policy: the cell's policy (:func:`build_policy`), batch ``N`` = the cell's seeds.
+        pilots: one simulated pilot per flight, or ``N`` Nones (the guardian flies alone).
+        obs_key: the guardian's observation key (its config's ``observation_key``).
+        image_key: the env observation entry holding the image.
+        dt: the control period (s).
+        action_dim: ``m``, the env's action size.
+        guardian_weight: the QP's guardian weight, what :func:`guardian_share` reads.
+
+    After each :meth:`act` the step's figures are attributes, ``(N,)`` arrays:
+    ``intervention``, ``share`` (the guardian's share of the applied control), ``distance``
+    (NaN where the attention is unknown) and ``fallback``; ``t`` is the step's time (s).
+    """
 
     def __init__(self, policy: SharedAutonomyPolicy, pilots: list[Any], obs_key: str, image_key: str,
                  dt: float, action_dim: int, guardian_weight: float) -> None:
@@ -209,6 +223,7 @@ class _CellController:
         self.td: TensorDict | None = None
 
     def reset(self, seeds: Sequence[int]) -> None:
+        """Start ``N`` flights: reset the pilots on ``seeds`` and the policy's carried state."""
         for pilot, seed in zip(self.pilots, seeds, strict=True):
             if pilot is not None:
                 pilot.reset(int(seed))
@@ -220,6 +235,8 @@ class _CellController:
         self.t = 0.0
 
     def act(self, observations: list[Any], infos: list[dict], active: np.ndarray) -> np.ndarray:
+        """The applied controls ``(N, m)`` of one step from the ``N`` observations and infos;
+        the pilots of flights not ``active`` ``(N,)`` bool are not asked."""
         if self.steps > 0:
             # the recurrent states and the switch's or gate's state, as TorchRL's step_mdp carries them
             with torch.no_grad():
@@ -285,7 +302,7 @@ def _fly(cfg, cell, models, envs, on_step):
     pilots = [make_pilot(cell.profile, env) for env in envs] if with_pilot else [None] * n
     policy = build_policy(cfg, cell, models, envs[0])
     dt = float(envs[0].unwrapped.dt)
-    ctrl = _CellController(policy, pilots, models.guardian.config.observation_key, spec.image_key, dt,
+    ctrl = CellController(policy, pilots, models.guardian.config.observation_key, spec.image_key, dt,
                            int(envs[0].action_space.shape[0]), cfg.gating.guardian_weight)
     eps = [_Episode(trace=seed == cell.trace_seed) for seed in cell.seeds]
 
