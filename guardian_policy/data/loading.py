@@ -39,7 +39,7 @@ key                 shape                 meaning
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -323,6 +323,8 @@ class SequenceDataset(torch.utils.data.Dataset):
         stride: frames between window starts; default ``seq_len`` (every frame once).
         config: policy config for the feature check (``image_shape``, ``action_dim``).
         image_name: the image's name in the dataset when ``frames`` is a root; None: its one image.
+        extra: more per-row arrays (N, ...) by batch key, cut into the same windows (a
+            training loss's own targets).
 
     Examples:
         >>> ds = SequenceDataset("datasets/canyon_expert_small", 32)   # doctest: +SKIP
@@ -339,6 +341,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         stride: int | None = None,
         config: Any = None,
         image_name: str | None = None,
+        extra: Mapping[str, np.ndarray] | None = None,
     ) -> None:
         if not isinstance(seq_len, int | np.integer) or seq_len < 1:
             raise ValueError(f"seq_len must be a positive integer. Got {seq_len!r}.")
@@ -379,6 +382,12 @@ class SequenceDataset(torch.utils.data.Dataset):
         for key, feat in OPTIONAL.items():
             if feat in c:
                 self._tensors[key] = torch.from_numpy(c[feat])
+        rows = len(c[F.ACTION])
+        for key, value in (extra or {}).items():
+            if key in self._tensors or key in (OBSERVATION, MASK, IS_INIT) or len(value) != rows:
+                raise ValueError(f"extra[{key!r}] must be a new key with one row per frame ({rows}). "
+                                 f"Got {len(value)} rows.")
+            self._tensors[key] = torch.from_numpy(np.ascontiguousarray(value))
         self._steps = torch.arange(self.seq_len)
 
     def __len__(self) -> int:

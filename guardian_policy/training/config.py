@@ -169,6 +169,42 @@ class OptimConfig:
 
 
 @dataclass
+class AuxConfig:
+    """An auxiliary loss of training only: where the flight goes next.
+
+    From its recurrent state the policy predicts how entries of the env's state vector change
+    over the next seconds, ``state[t + h] - state[t]`` for each entry of ``state_indices`` and
+    each ``h`` of ``horizons_s``: in CanyonRun entries 1 and 5 (height over the canyon's depth,
+    lateral offset over its half-width), the passage the demonstrator chose 500-700 m ahead,
+    which the image shows only coarsely and the policy never reads as an input. A linear head
+    on the recurrent states (B, T, S) -> (B, T, len(state_indices) * len(horizons_s)); its
+    targets are divided by their standard deviation over the training episodes and missing
+    where ``t + h`` lies past the episode's end; its masked MSE times ``weight`` joins the
+    action loss (``aux_loss`` in ``metrics.jsonl``). The head is trained and checkpointed
+    beside the policy, not saved in it: the policy's weights load and fly as without it, and a
+    run started ``init_from`` another starts a new head."""
+
+    weight: float = 0.0
+    """Weight of the auxiliary MSE against the action loss; 0: off."""
+    state_indices: list[int] = field(default_factory=list)
+    """Entries of the dataset's ``observation.state`` whose future change is predicted."""
+    horizons_s: list[float] = field(default_factory=lambda: [1.0, 2.0, 3.0, 4.0])
+    """How far ahead (s), each rounded to whole frames at the dataset's fps."""
+
+    def __post_init__(self) -> None:
+        if not self.weight >= 0:
+            raise ValueError(f"aux.weight must be >= 0. Got {self.weight}.")
+        if self.weight > 0 and not self.state_indices:
+            raise ValueError("aux.state_indices must name at least one state entry when aux.weight > 0. Got [].")
+        if any(int(i) != i or i < 0 for i in self.state_indices):
+            raise ValueError(f"aux.state_indices must be non-negative integers. Got {self.state_indices}.")
+        if not self.horizons_s or not all(h > 0 for h in self.horizons_s):
+            raise ValueError(f"aux.horizons_s must be positive seconds, at least one. Got {self.horizons_s}.")
+        self.state_indices = [int(i) for i in self.state_indices]
+        self.horizons_s = [float(h) for h in self.horizons_s]
+
+
+@dataclass
 class EvalConfig:
     """Closed-loop evaluation: the policy flies the env alone on fixed validation seeds."""
 
@@ -246,6 +282,7 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
+    aux: AuxConfig = field(default_factory=AuxConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     output_dir: str = "runs/guardian"

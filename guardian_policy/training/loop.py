@@ -2,8 +2,9 @@
 
 seed -> run folder -> data (split by episode) -> policy, AdamW, warmup + cosine ->
 ``for step``: batch, augment, the action head's masked (optionally label-weighted) sequence
-loss (MSE for the tanh head, two-hot cross-entropy for the binned one), backward, clip, step,
-the weights' EMA (optional) -> log, evaluate in closed loop, checkpoint -> final metrics.
+loss (MSE for the tanh head, two-hot cross-entropy for the binned one), plus the future-state
+auxiliary loss where ``aux.weight`` is on (:mod:`.auxiliary`), backward, clip, step, the
+weights' EMA (optional) -> log, evaluate in closed loop, checkpoint -> final metrics.
 
 The same code runs on one CPU and under ``accelerate launch`` (several processes, CPU or
 GPU): ``accelerate.Accelerator`` wraps the model for gradient averaging, each process takes
@@ -24,17 +25,25 @@ from pathlib import Path
 from typing import Any
 
 import draccus
+import numpy as np
 import torch
 from accelerate import Accelerator
 from accelerate.utils import set_seed
 from torch import nn
 from tqdm import tqdm
 
+from guardian_policy.data.features import STATE as STATE_FEATURE
 from guardian_policy.data.loading import SequenceDataset, concat_frames, load_frames, split_episodes
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.policies.action_heads import masked_mse
 from guardian_policy.training import checkpoint as ckpt
 from guardian_policy.training.augment import augment_images
+from guardian_policy.training.auxiliary import (
+    FutureStateHead,
+    future_state_loss,
+    future_state_targets,
+    target_scale,
+)
 from guardian_policy.training.config import METRICS, TrainConfig
 from guardian_policy.training.evaluation import (
     episode_options,
@@ -46,20 +55,25 @@ from guardian_policy.training.sampling import StepBatchSampler
 
 
 class BehaviourCloning(nn.Module):
-    """The policy's tensor-level forward as a plain module (what DDP wraps).
+    """The policy's tensor-level forward as a plain module (what DDP wraps), with the
+    auxiliary head where there is one.
 
     ``forward(obs (B, T, C, H, W), is_init (B, T) bool, proprio (B, T, S_env) or None) ->
-    head_output`` ((B, T, A) pre-tanh or (B, T, A, K) logits), what ``policy.action_loss``
-    takes: the loss is computed on the wrapper's output so that DDP averages its gradients.
-    Each window starts from the zero state (truncated BPTT over ``T`` steps).
+    (head_output, aux)``: ``head_output`` ((B, T, A) pre-tanh or (B, T, A, K) logits) is what
+    ``policy.action_loss`` takes, ``aux`` the auxiliary head's (B, T, D) prediction from the
+    recurrent states, or None without one. The losses are computed on the wrapper's outputs
+    so that DDP averages their gradients. Each window starts from the zero state (truncated
+    BPTT over ``T`` steps).
     """
 
-    def __init__(self, policy: nn.Module) -> None:
+    def __init__(self, policy: nn.Module, aux_head: nn.Module | None = None) -> None:
         super().__init__()
-        self.policy = policy
+        self.policy, self.aux_head = policy, aux_head
 
-    def forward(self, obs: torch.Tensor, is_init: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
-        return self.policy.run(obs, None, is_init, proprio=proprio, return_head_output=True)[3]
+    def forward(self, obs: torch.Tensor, is_init: torch.Tensor, proprio: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        _, states, _, head_output = self.policy.run(obs, None, is_init, proprio=proprio, return_head_output=True)
+        return head_output, None if self.aux_head is None else self.aux_head(states)
 
 
 def batch_state_vector(batch: dict[str, torch.Tensor], policy: nn.Module, device) -> torch.Tensor | None:
@@ -70,6 +84,25 @@ def batch_state_vector(batch: dict[str, torch.Tensor], policy: nn.Module, device
         raise ValueError(f"the policy reads state entries {policy.config.state_indices} but the dataset "
                          "has no observation.state.")
     return batch["state"].to(device)
+
+
+AUX_TARGET, AUX_VALID = "aux_target", "aux_valid"
+"""Batch keys of the auxiliary loss's targets (B, T, D) and where they exist (B, T, D) bool."""
+
+
+def aux_targets(cfg: TrainConfig, frames: Any, train_episodes: list[int]) -> dict[str, np.ndarray]:
+    """The auxiliary loss's per-row columns ``{AUX_TARGET, AUX_VALID}`` of ``frames``, the
+    targets divided by their standard deviation over ``train_episodes`` (:mod:`.auxiliary`)."""
+    if STATE_FEATURE not in frames.columns:
+        raise ValueError(f"aux.weight is on but dataset {frames.root} has no {STATE_FEATURE} to predict.")
+    state = frames.columns[STATE_FEATURE]
+    if max(cfg.aux.state_indices) >= state.shape[1]:
+        raise ValueError(f"aux.state_indices must be entries of {STATE_FEATURE} (size {state.shape[1]} in "
+                         f"{frames.root}). Got {cfg.aux.state_indices}.")
+    horizons = [max(1, round(h * frames.fps)) for h in cfg.aux.horizons_s]
+    targets, valid = future_state_targets(state, frames.episodes, cfg.aux.state_indices, horizons)
+    rows = np.concatenate([np.arange(*frames.episodes[e]) for e in train_episodes])
+    return {AUX_TARGET: targets / target_scale(targets, valid, rows), AUX_VALID: valid}
 
 
 def warmup_cosine(warmup: int, total: int, min_ratio: float):
@@ -257,28 +290,35 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
                             for root in [cfg.data.root, *cfg.data.extra_roots]])
     eval_key = cfg.eval.observation_key or frames.image_name
     train_eps, val_eps = split_episodes(sorted(frames.episodes), cfg.data.val_fraction, cfg.data.split_seed)
-    train_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=train_eps, stride=cfg.data.stride)
+    aux_columns = aux_targets(cfg, frames, train_eps) if cfg.aux.weight > 0 else None
+    train_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=train_eps, stride=cfg.data.stride,
+                               extra=aux_columns)
     val_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=val_eps) if val_eps else None
 
     # --- policy, optimizer, schedule ---
     policy = GuardianPolicy(cfg.policy, write_saliency=False)
     if start_weights is not None:
         policy.load_state_dict(start_weights)
-    model = BehaviourCloning(policy)
+    aux_head = (FutureStateHead(policy.state_size, aux_columns[AUX_TARGET].shape[1])
+                if aux_columns is not None else None)
+    model = BehaviourCloning(policy, aux_head)
     o = cfg.optim
     optimizer = torch.optim.AdamW(model.parameters(), lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, warmup_cosine(o.warmup_steps, cfg.steps, o.min_lr_ratio)
     )
     model, optimizer = accelerator.prepare(model, optimizer)
-    policy = accelerator.unwrap_model(model).policy
+    policy, aux_head = accelerator.unwrap_model(model).policy, accelerator.unwrap_model(model).aux_head
+    # trained beside the policy, kept in the checkpoint's state for --resume, not in the policy
+    side_modules = {"aux_head": aux_head} if aux_head is not None else None
     # the EMA starts at the initial weights (init_from's in a continued round)
     ema = copy.deepcopy(policy).eval().requires_grad_(False) if o.ema_decay > 0 else None
     flown = ema if ema is not None else policy  # what is evaluated and saved as the checkpoint
 
     start, extra = 0, {}
     if last is not None:
-        start, extra = ckpt.load_checkpoint(last["path"], policy, optimizer, scheduler, ema=ema)
+        start, extra = ckpt.load_checkpoint(last["path"], policy, optimizer, scheduler, ema=ema,
+                                            modules=side_modules)
         if main:
             print(f"resuming {run_dir} from step {start}", file=sys.stderr)
     elif cfg.resume and main:
@@ -343,7 +383,8 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
             wall = wall_before + time.perf_counter() - t_start
             path = ckpt.save_checkpoint(run_dir, step, flown, optimizer, scheduler, config_yaml,
                                         {"best": best, "wall_s": wall},
-                                        train_weights=policy.state_dict() if ema is not None else None)
+                                        train_weights=policy.state_dict() if ema is not None else None,
+                                        modules=side_modules)
             if best is not None and best["step"] == step:
                 ckpt.mark_best(run_dir, path, best)
             ckpt.prune_checkpoints(run_dir, cfg.keep_last)
@@ -359,7 +400,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
     gen = torch.Generator()
     action_low = torch.tensor(cfg.policy.action_low, dtype=torch.float32)
     action_high = torch.tensor(cfg.policy.action_high, dtype=torch.float32)
-    t_log, n_log, loss_sum = 0.0, 0, 0.0  # seconds in training steps (not eval), steps, loss
+    t_log, n_log, loss_sum, aux_sum = 0.0, 0, 0.0, 0.0  # seconds in training steps (not eval), steps, losses
     model.train()
     step = start
     t_step = time.perf_counter()
@@ -367,9 +408,15 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         # augmentation noise depends on (seed, step, rank) only: resumes redraw it exactly
         gen.manual_seed(cfg.seed * 7_919 + step * 104_729 + rank)
         obs = augment_images(batch["observation"], cfg.augment, gen, rgb=rgb).to(device)
-        head_output = model(obs, batch["is_init"][..., 0].to(device), batch_state_vector(batch, policy, device))
+        head_output, aux_pred = model(obs, batch["is_init"][..., 0].to(device),
+                                      batch_state_vector(batch, policy, device))
         weights = loss_weights(batch, cfg.data.burn_in, o.label_magnitude_weight, action_low, action_high)
-        loss = policy.action_loss(head_output, batch["action"].to(device), weights.to(device))
+        loss = action_loss = policy.action_loss(head_output, batch["action"].to(device), weights.to(device))
+        if aux_pred is not None:
+            aux_loss = future_state_loss(aux_pred, batch[AUX_TARGET].to(device), batch[AUX_VALID].to(device),
+                                         loss_mask(batch, cfg.data.burn_in).to(device))
+            loss = loss + cfg.aux.weight * aux_loss
+            aux_sum += float(accelerator.reduce(aux_loss.detach(), reduction="mean"))
         optimizer.zero_grad(set_to_none=True)
         accelerator.backward(loss)
         grad_norm = (accelerator.clip_grad_norm_(model.parameters(), o.grad_clip)
@@ -379,7 +426,7 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         if ema is not None:
             update_ema(ema, policy, o.ema_decay)
         step += 1
-        loss_sum += float(accelerator.reduce(loss.detach(), reduction="mean"))
+        loss_sum += float(accelerator.reduce(action_loss.detach(), reduction="mean"))
         n_log += 1
         t_log += time.perf_counter() - t_step
         bar.update(1)
@@ -387,15 +434,19 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
             rec = {"step": step, "loss": loss_sum / n_log, "loss_name": loss_name,
                    "lr": scheduler.get_last_lr()[0], "grad_norm": float(grad_norm),
                    "samples_per_s": n_log * cfg.batch_size / t_log}
+            if aux_head is not None:
+                # "loss" stays the action head's own loss, comparable with runs without aux
+                rec["aux_loss"] = aux_sum / n_log
+                writer.add_scalar("losses/train_aux", rec["aux_loss"], step)
             log({"kind": "train", **rec})
             writer.add_scalar(f"losses/train_{loss_name}", rec["loss"], step)
             writer.add_scalar("losses/grad_norm", rec["grad_norm"], step)
             writer.add_scalar("charts/learning_rate", rec["lr"], step)
             writer.add_scalar("charts/samples_per_s", rec["samples_per_s"], step)
             bar.set_postfix(loss=f"{rec['loss']:.4f}", refresh=False)
-            t_log, n_log, loss_sum = 0.0, 0, 0.0
+            t_log, n_log, loss_sum, aux_sum = 0.0, 0, 0.0, 0.0
         elif step % cfg.log_every == 0:
-            t_log, n_log, loss_sum = 0.0, 0, 0.0
+            t_log, n_log, loss_sum, aux_sum = 0.0, 0, 0.0, 0.0
         is_eval = step == cfg.steps or (cfg.eval.every and step % cfg.eval.every == 0)
         if is_eval:
             save(step, evaluate_and_save(step))
