@@ -119,3 +119,23 @@ def test_bad_aux_fields_are_named(tmp_path: Path):
     with pytest.raises(ValueError, match=r"aux.state_indices must be entries of observation.state \(size 9"):
         train(parse_config([*TINY, "--aux.weight=0.5", "--aux.state_indices=[9]", "--steps=1",
                             f"--output_dir={tmp_path / 'run'}"]))
+
+
+def test_extra_columns_are_cut_into_the_same_windows():
+    from guardian_policy.data.loading import SequenceDataset, load_frames
+    from test_training import SMALL
+
+    frames = load_frames(SMALL)
+    n = len(frames.columns["action"])
+    rows = np.arange(n, dtype=np.float32)[:, None] * np.ones((1, 3), np.float32)
+    ds = SequenceDataset(frames, 8, stride=8, extra={"row": rows})
+    for i in (0, len(ds) // 2, len(ds) - 1):
+        start, end = (int(v) for v in ds.windows[i])
+        item = ds[i]
+        expect = np.minimum(np.arange(start, start + 8), end - 1)  # padded with the last frame
+        np.testing.assert_array_equal(item["row"][:, 0].numpy(), expect)
+        assert item["row"].shape == (8, 3)
+    with pytest.raises(ValueError, match=r"extra\['row'\] must be a new key with one row per frame"):
+        SequenceDataset(frames, 8, extra={"row": rows[:-1]})
+    with pytest.raises(ValueError, match=r"extra\['action'\] must be a new key"):
+        SequenceDataset(frames, 8, extra={"action": rows})
