@@ -122,8 +122,9 @@ def test_bad_aux_fields_are_named(tmp_path: Path):
 
 
 def test_extra_columns_are_cut_into_the_same_windows():
-    from guardian_policy.data.loading import SequenceDataset, load_frames
     from test_training import SMALL
+
+    from guardian_policy.data.loading import SequenceDataset, load_frames
 
     frames = load_frames(SMALL)
     n = len(frames.columns["action"])
