@@ -43,7 +43,7 @@ def _step_fn(head: str, batch: dict[str, Any]):
 
     def step() -> None:
         obs = augment_images(batch["observation"], aug, gen)
-        loss = policy.action_loss(model(obs, batch["is_init"][..., 0]), batch["action"], mask)
+        loss = policy.action_loss(model(obs, batch["is_init"][..., 0])[0], batch["action"], mask)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

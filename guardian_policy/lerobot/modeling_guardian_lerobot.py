@@ -101,7 +101,7 @@ class GuardianLeRobotPolicy(PreTrainedPolicy):
         pad = batch.get(ACTION_IS_PAD)
         mask = torch.ones(actions.shape[:2], dtype=torch.bool, device=actions.device) if pad is None else ~pad
         is_init = torch.zeros_like(mask)  # a window never crosses an episode start
-        head_output = BehaviourCloning(self.model)(obs, is_init, self._proprio(batch, 2))
+        head_output, _ = BehaviourCloning(self.model)(obs, is_init, self._proprio(batch, 2))
         weights = loss_weights({"mask": mask, "action": actions}, self.config.burn_in,
                                self.config.label_magnitude_weight, self.action_low, self.action_high)
         loss = self.model.action_loss(head_output, actions, weights)
