@@ -5,16 +5,38 @@ obstacle it passes, chosen 500-700 m ahead) show in where it flies over the next
 linear head on the policy's recurrent states learns to predict that, from frames whose labels
 are known for the whole episode, so that the shared backbone and core carry the decision
 (an auxiliary task in the sense of Jaderberg et al. 2017, on privileged targets the policy
-never reads). Nothing of it is saved in the policy.
+never reads). The head is a plain ``nn.Linear`` on the states (B, T, S) -> (B, T, D), built
+by the training loop; nothing of it is saved in the policy.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
+
+from guardian_policy.data.features import STATE
+
+AUX_TARGET, AUX_VALID = "aux_target", "aux_valid"
+"""Batch keys of the targets (B, T, D) and of where they exist (B, T, D) bool."""
+
+
+def aux_columns(cfg: Any, frames: Any, train_episodes: Sequence[int]) -> dict[str, np.ndarray]:
+    """The per-row columns ``{AUX_TARGET, AUX_VALID}`` of ``frames`` that ``cfg`` (an
+    ``AuxConfig``) asks for, the targets divided by their standard deviation over
+    ``train_episodes``; what ``SequenceDataset(extra=...)`` cuts into windows."""
+    if STATE not in frames.columns:
+        raise ValueError(f"aux.weight is on but dataset {frames.root} has no {STATE} to predict.")
+    state = frames.columns[STATE]
+    if max(cfg.state_indices) >= state.shape[1]:
+        raise ValueError(f"aux.state_indices must be entries of {STATE} (size {state.shape[1]} in "
+                         f"{frames.root}). Got {cfg.state_indices}.")
+    horizons = [max(1, round(h * frames.fps)) for h in cfg.horizons_s]
+    targets, valid = future_state_targets(state, frames.episodes, cfg.state_indices, horizons)
+    rows = np.concatenate([np.arange(*frames.episodes[e]) for e in train_episodes])
+    return {AUX_TARGET: targets / target_scale(targets, valid, rows), AUX_VALID: valid}
 
 
 def future_state_targets(state: np.ndarray, episodes: Mapping[int, tuple[int, int]],
@@ -62,17 +84,6 @@ def target_scale(targets: np.ndarray, valid: np.ndarray, rows: np.ndarray) -> np
         if len(x) >= 2 and float(x.std()) > 1e-8:
             scale[c] = float(x.std())
     return scale
-
-
-class FutureStateHead(nn.Module):
-    """Linear map of the recurrent states (B, T, S) to the scaled future changes (B, T, D)."""
-
-    def __init__(self, state_size: int, outputs: int) -> None:
-        super().__init__()
-        self.linear = nn.Linear(int(state_size), int(outputs))
-
-    def forward(self, states: torch.Tensor) -> torch.Tensor:
-        return self.linear(states)
 
 
 def future_state_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,

@@ -25,25 +25,18 @@ from pathlib import Path
 from typing import Any
 
 import draccus
-import numpy as np
 import torch
 from accelerate import Accelerator
 from accelerate.utils import set_seed
 from torch import nn
 from tqdm import tqdm
 
-from guardian_policy.data.features import STATE as STATE_FEATURE
 from guardian_policy.data.loading import SequenceDataset, concat_frames, load_frames, split_episodes
 from guardian_policy.policies import GuardianPolicy
 from guardian_policy.policies.action_heads import masked_mse
 from guardian_policy.training import checkpoint as ckpt
 from guardian_policy.training.augment import augment_images
-from guardian_policy.training.auxiliary import (
-    FutureStateHead,
-    future_state_loss,
-    future_state_targets,
-    target_scale,
-)
+from guardian_policy.training.auxiliary import AUX_TARGET, AUX_VALID, aux_columns, future_state_loss
 from guardian_policy.training.config import METRICS, TrainConfig
 from guardian_policy.training.evaluation import (
     episode_options,
@@ -84,25 +77,6 @@ def batch_state_vector(batch: dict[str, torch.Tensor], policy: nn.Module, device
         raise ValueError(f"the policy reads state entries {policy.config.state_indices} but the dataset "
                          "has no observation.state.")
     return batch["state"].to(device)
-
-
-AUX_TARGET, AUX_VALID = "aux_target", "aux_valid"
-"""Batch keys of the auxiliary loss's targets (B, T, D) and where they exist (B, T, D) bool."""
-
-
-def aux_targets(cfg: TrainConfig, frames: Any, train_episodes: list[int]) -> dict[str, np.ndarray]:
-    """The auxiliary loss's per-row columns ``{AUX_TARGET, AUX_VALID}`` of ``frames``, the
-    targets divided by their standard deviation over ``train_episodes`` (:mod:`.auxiliary`)."""
-    if STATE_FEATURE not in frames.columns:
-        raise ValueError(f"aux.weight is on but dataset {frames.root} has no {STATE_FEATURE} to predict.")
-    state = frames.columns[STATE_FEATURE]
-    if max(cfg.aux.state_indices) >= state.shape[1]:
-        raise ValueError(f"aux.state_indices must be entries of {STATE_FEATURE} (size {state.shape[1]} in "
-                         f"{frames.root}). Got {cfg.aux.state_indices}.")
-    horizons = [max(1, round(h * frames.fps)) for h in cfg.aux.horizons_s]
-    targets, valid = future_state_targets(state, frames.episodes, cfg.aux.state_indices, horizons)
-    rows = np.concatenate([np.arange(*frames.episodes[e]) for e in train_episodes])
-    return {AUX_TARGET: targets / target_scale(targets, valid, rows), AUX_VALID: valid}
 
 
 def warmup_cosine(warmup: int, total: int, min_ratio: float):
@@ -290,17 +264,17 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
                             for root in [cfg.data.root, *cfg.data.extra_roots]])
     eval_key = cfg.eval.observation_key or frames.image_name
     train_eps, val_eps = split_episodes(sorted(frames.episodes), cfg.data.val_fraction, cfg.data.split_seed)
-    aux_columns = aux_targets(cfg, frames, train_eps) if cfg.aux.weight > 0 else None
+    aux = aux_columns(cfg.aux, frames, train_eps) if cfg.aux.weight > 0 else None
     train_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=train_eps, stride=cfg.data.stride,
-                               extra=aux_columns)
+                               extra=aux)
     val_ds = SequenceDataset(frames, cfg.data.seq_len, episodes=val_eps) if val_eps else None
 
     # --- policy, optimizer, schedule ---
     policy = GuardianPolicy(cfg.policy, write_saliency=False)
     if start_weights is not None:
         policy.load_state_dict(start_weights)
-    aux_head = (FutureStateHead(policy.state_size, aux_columns[AUX_TARGET].shape[1])
-                if aux_columns is not None else None)
+    # the auxiliary head: a linear map of the recurrent states to the scaled targets
+    aux_head = nn.Linear(policy.state_size, aux[AUX_TARGET].shape[1]) if aux is not None else None
     model = BehaviourCloning(policy, aux_head)
     o = cfg.optim
     optimizer = torch.optim.AdamW(model.parameters(), lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
@@ -308,7 +282,8 @@ def train(cfg: TrainConfig, *, command: str | None = None) -> dict[str, Any]:
         optimizer, warmup_cosine(o.warmup_steps, cfg.steps, o.min_lr_ratio)
     )
     model, optimizer = accelerator.prepare(model, optimizer)
-    policy, aux_head = accelerator.unwrap_model(model).policy, accelerator.unwrap_model(model).aux_head
+    unwrapped = accelerator.unwrap_model(model)
+    policy, aux_head = unwrapped.policy, unwrapped.aux_head
     # trained beside the policy, kept in the checkpoint's state for --resume, not in the policy
     side_modules = {"aux_head": aux_head} if aux_head is not None else None
     # the EMA starts at the initial weights (init_from's in a continued round)
