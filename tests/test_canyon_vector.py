@@ -141,3 +141,77 @@ def test_vector_env_rejects_bad_arguments():
     vec.reset(seed=0)
     with pytest.raises(ValueError, match="actions"):
         vec.step(np.zeros((3, 2)))
+
+
+def test_disabled_autoreset_resets_only_the_masked_sub_envs_bit_identically():
+    """TorchRL's convention: an ended sub-env waits for ``reset(options={"reset_mask": m})``,
+    which resets it alone; every flight still matches a single env's, and ``infos=False``
+    changes nothing but the (empty) info."""
+    import pytest
+
+    from guardian_policy.envs import canyon_vector_env
+    from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
+    from guardian_policy.envs.canyon.expert import CanyonExpert
+
+    seeds = [4, 9, 2]
+    kw = dict(flight_distance=700.0, max_steps=30)
+    vecs = [canyon_vector_env(3, "disabled", **kw), canyon_vector_env(3, "disabled", infos=False, **kw)]
+    singles = [CanyonRunEnv(**kw) for _ in seeds]
+    experts = [CanyonExpert() for _ in seeds]
+    outs = [(vec.reset(seed=seeds)) for vec in vecs]
+    assert outs[1][1] == {}
+    singles_out = [env.reset(seed=s) for env, s in zip(singles, seeds, strict=True)]
+    for ex in experts:
+        ex.reset()
+    resets = 0
+    for step in range(75):
+        for i in range(3):
+            o = singles_out[i][0]
+            for obs, _ in outs:
+                _assert_same(obs["raycast"][i], o["raycast"], f"step {step} env {i} raycast")
+                _assert_same(obs["state"][i], o["state"], f"step {step} env {i} state")
+        actions = np.stack([ex.act(*singles_out[i]) for i, ex in enumerate(experts)]).astype(np.float32)
+        results = [vec.step(actions) for vec in vecs]
+        ended = np.zeros(3, dtype=bool)
+        for i, env in enumerate(singles):
+            o, r_s, te_s, tr_s, inf = env.step(actions[i])
+            singles_out[i] = (o, inf)
+            ended[i] = te_s or tr_s
+            for _, r, term, trunc, _ in results:
+                assert (float(r[i]), bool(term[i]), bool(trunc[i])) == (r_s, te_s, tr_s), (step, i)
+        outs = [(res[0], res[4]) for res in results]
+        assert results[1][4] == {}
+        if ended.any():
+            with pytest.raises(RuntimeError, match="were not reset"):
+                vecs[0].step(actions)
+            outs = []
+            for vec in vecs:
+                obs, info = vec.reset(options={"reset_mask": ended.copy()})
+                outs.append((obs, info))
+            # the reset ones report their info alone; the others keep their last observation
+            assert outs[0][1]["_world_seed"].tolist() == ended.tolist()
+            for i in np.flatnonzero(ended):
+                singles_out[i] = singles[i].reset()
+                experts[i].reset()
+                resets += 1
+    assert resets >= 3  # every sub-env ended and flew on from its reset
+
+
+def test_disabled_autoreset_arguments_are_checked():
+    import pytest
+
+    from guardian_policy.envs import canyon_vector_env
+
+    with pytest.raises(ValueError, match="autoreset_mode must be"):
+        canyon_vector_env(2, "same_step")
+    with pytest.raises(ValueError, match="infos must be"):
+        canyon_vector_env(2, infos=1)
+    vec = canyon_vector_env(2, flight_distance=800.0)  # NEXT_STEP resets itself
+    with pytest.raises(ValueError, match="needs autoreset_mode=DISABLED"):
+        vec.reset(options={"reset_mask": np.array([True, False])})
+    vec = canyon_vector_env(2, gym.vector.AutoresetMode.DISABLED, flight_distance=800.0)
+    assert vec.metadata["autoreset_mode"] == vec.autoreset_mode == gym.vector.AutoresetMode.DISABLED
+    vec.reset(seed=0)
+    for bad in (np.array([False, False]), np.array([1, 0]), np.array([True])):
+        with pytest.raises(ValueError, match="reset_mask"):
+            vec.reset(options={"reset_mask": bad})

@@ -69,6 +69,50 @@ def test_rollout_flies_as_network_pilot_on_the_gym_envs_observations(canyon_cfc)
     assert td["recurrent_state"][1:].abs().max() > 0  # the memory was carried
 
 
+def test_a_vector_env_is_one_batched_env_flying_each_sub_env_as_a_single_one(canyon_cfc):
+    """``torchrl_env(canyon_vector_env(N, "disabled"))``: batch size ``(N,)``; each row is the
+    flight of a single gymnasium env given that row's actions, ended rows reset alone
+    (``is_init`` there, the memory restarted), and the actions are the policy's own."""
+    from guardian_policy.envs import canyon_vector_env
+    from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
+
+    n, steps, kw = 3, 45, {"flight_distance": 1200.0, "max_steps": 20}
+    env = torchrl_env(canyon_vector_env(n, "disabled", infos=False, **kw), policy=canyon_cfc)
+    assert env.batch_size == (n,)
+    check_env_specs(env)
+    td0 = env.reset(seed=SEED)
+    with torch.no_grad():
+        td = env.rollout(steps, canyon_cfc, auto_reset=False, tensordict=td0,
+                         break_when_any_done=False)
+    assert td.shape == (n, steps)
+    done = td["next", "done"][..., 0]
+    assert (done.sum(1) >= 2).all()  # every row ended twice and was reset in place
+    for i in range(n):
+        single = CanyonRunEnv(**kw)
+        obs, _ = single.reset(seed=SEED + i)
+        for t in range(steps):
+            assert np.array_equal(td["observation"][i, t].numpy(), obs["raycast"]), (i, t)
+            assert np.array_equal(td["state"][i, t].numpy(), obs["state"]), (i, t)
+            assert bool(td["is_init"][i, t]) == (t == 0 or bool(done[i, t - 1]))
+            obs, r, term, trunc, _ = single.step(td["action"][i, t].numpy())
+            assert float(td["next", "reward"][i, t]) == np.float32(r)
+            assert bool(done[i, t]) == (term or trunc)
+            if term or trunc:
+                obs, _ = single.reset()
+        # the batched forward is the policy's, row by row, restarted at each is_init
+        with torch.no_grad():
+            action, _, _ = canyon_cfc.run(td["observation"][i][None], None, td["is_init"][i][None, :, 0],
+                                          None, td["state"][i][None])
+        np.testing.assert_allclose(td["action"][i].numpy(), action[0].numpy(), atol=1e-5, rtol=0)
+
+
+def test_a_vector_env_that_resets_itself_is_refused():
+    from guardian_policy.envs import canyon_vector_env
+
+    with pytest.raises(ValueError, match="autoreset_mode=DISABLED"):
+        torchrl_env(canyon_vector_env(2, flight_distance=800.0))
+
+
 def test_without_the_primer_a_step_fails_and_names_the_fix(canyon_cfc):
     env = torchrl_env(CANYON_RUN_ID, **SHORT)
     with pytest.raises(ValueError, match=r"'next', 'recurrent_state'.*get_primers_from_module"):

@@ -17,7 +17,9 @@ In TorchRL, :func:`torchrl_env` (:mod:`guardian_policy.envs.torchrl_adapter`, im
 first use) gives either env the keys a guardian reads, ``InitTracker`` and a policy's primer.
 :func:`canyon_vector_env` (or ``gymnasium.make_vec(CANYON_RUN_ID, n,
 vectorization_mode="vector_entry_point")``) steps ``n`` CanyonRun flights in one process,
-bit-identical to ``n`` single envs (:mod:`guardian_policy.envs.canyon.vector`).
+bit-identical to ``n`` single envs (:mod:`guardian_policy.envs.canyon.vector`); with
+``autoreset_mode="disabled"`` :func:`torchrl_env` takes it as one TorchRL env of batch size
+``(n,)``.
 """
 
 from __future__ import annotations

@@ -103,7 +103,7 @@ def _renames(names: Sequence[str], wanted: dict[str, str]) -> list[tuple[str, st
 
 
 def torchrl_env(
-    env_id: str | gym.Env,
+    env_id: str | gym.Env | gym.vector.VectorEnv,
     *,
     policy: Any = None,
     transforms: Sequence[Transform] = (),
@@ -132,7 +132,10 @@ def torchrl_env(
             ``guardian_policy/ForestTarget-v0``, or one of yours) with a Dict observation of
             one ``(C, H, W)`` image and optionally a ``"state"`` vector; or a gymnasium env
             already made (wrapped as it is, by TorchRL's ``GymWrapper``; ``env_kwargs``
-            must then be empty).
+            must then be empty); or a gymnasium ``VectorEnv`` of ``N`` such envs with
+            ``autoreset_mode=DISABLED`` (e.g. ``canyon_vector_env(N, "disabled")``): one
+            TorchRL env of batch size ``(N,)``, every key above with a leading ``N``, the
+            ended sub-envs reset by TorchRL's ``"_reset"`` mask.
 
     Keyword Args:
         policy: the TensorDict module to be flown (duck-typed: the ``make_tensordict_primer()``
@@ -146,11 +149,13 @@ def torchrl_env(
         **env_kwargs: passed to ``gymnasium.make`` (e.g. ``resolution=(36, 64)``).
 
     Returns:
-        the ``TransformedEnv`` (batch size ``()``; ``env.rollout(n, policy)`` flies it).
+        the ``TransformedEnv`` (batch size ``()``, ``(N,)`` for a vector env;
+        ``env.rollout(n, policy)`` flies it).
 
     Raises:
-        ValueError: no single image entry, a key clash, or ``policy`` reads a key the env
-            does not provide (the message lists what it provides).
+        ValueError: no single image entry, a key clash, a vector env that resets itself
+            (autoreset mode other than ``DISABLED``), or ``policy`` reads a key the env does
+            not provide (the message lists what it provides).
 
     Examples:
         >>> from guardian_policy.envs import CANYON_RUN_ID, torchrl_env
@@ -162,9 +167,16 @@ def torchrl_env(
         >>> td["observation"].shape, td["state"].shape, td["action"].shape  # doctest: +SKIP
         (torch.Size([20, 3, 19, 33]), torch.Size([20, 9]), torch.Size([20, 2]))
     """
-    if not isinstance(env_id, str | gym.Env):
-        raise TypeError(f"env_id must be a gymnasium id (str) or a gymnasium env. Got {type(env_id).__name__}.")
-    if isinstance(env_id, gym.Env) and env_kwargs:
+    made = (gym.Env, gym.vector.VectorEnv)
+    if not isinstance(env_id, (str, *made)):
+        raise TypeError(f"env_id must be a gymnasium id (str), env or VectorEnv. Got {type(env_id).__name__}.")
+    vector = isinstance(env_id, gym.vector.VectorEnv)
+    if vector and getattr(env_id, "autoreset_mode", None) != gym.vector.AutoresetMode.DISABLED:
+        # TorchRL resets ended envs itself (by "_reset" mask); an env that also resets them
+        # would drop each episode's last observation
+        raise ValueError(f"a VectorEnv must have autoreset_mode=DISABLED for TorchRL. Got "
+                         f"{getattr(env_id, 'autoreset_mode', None)!r} ({type(env_id).__name__}).")
+    if isinstance(env_id, made) and env_kwargs:
         raise ValueError(f"env_kwargs apply to a gymnasium id; env_id is an env already made. "
                          f"Got {sorted(env_kwargs)}.")
     for name, value in (("observation_key", observation_key), ("state_key", state_key)):
@@ -176,12 +188,14 @@ def torchrl_env(
     for t in transforms:
         if not isinstance(t, Transform):
             raise TypeError(f"transforms must be TorchRL Transforms. Got {type(t).__name__}.")
-    if isinstance(env_id, gym.Env):
+    if isinstance(env_id, made):
         base = GymWrapper(env_id, **(gym_env_kwargs or {}))
-        env_id = getattr(env_id.spec, "id", None) or type(env_id.unwrapped).__name__
+        # a vector env's EnvSpec is its sub-envs' (gymnasium's SyncVectorEnv carries none)
+        spec = env_id.spec or getattr(next(iter(getattr(env_id, "envs", [])), None), "spec", None)
+        env_id = getattr(spec, "id", None) or type(env_id.unwrapped).__name__
     else:
         base = GymEnv(env_id, **(gym_env_kwargs or {}), **env_kwargs)
-    space = base._env.observation_space
+    space = base._env.single_observation_space if vector else base._env.observation_space
     if not isinstance(space, gym.spaces.Dict):
         raise ValueError(f"env_id must name an env with a Dict observation (an image and a state vector). "
                          f"{env_id!r} has {space}.")

@@ -16,6 +16,17 @@ from guardian_policy.keys import ENV_STATE_KEY
 _TIMING_KEYS = ("fdm", "raycast", "steps", "reset", "resets")
 
 
+def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
+    """``mode`` as the enum: the enum itself, its value (``"NextStep"``) or its name
+    (``"next_step"``, any case); ``SAME_STEP`` is not offered (it drops the last frame's
+    observation into the info)."""
+    for m in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED):
+        if mode is m or (isinstance(mode, str) and mode.lower() in (m.value.lower(), m.name.lower())):
+            return m
+    raise ValueError(f"autoreset_mode must be AutoresetMode.NEXT_STEP or DISABLED (or 'next_step', "
+                     f"'disabled'). Got {mode!r}.")
+
+
 class CanyonVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` CanyonRun flights stepped together, bit-identical to as many single envs.
 
@@ -52,18 +63,33 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
     reported ``key``; ``info["gaze_targets"]`` is a dict batched the same way (a target
     out of view is masked out).
 
+    With ``infos=False`` ``reset`` and ``step`` return an empty info dict and the sub-envs'
+    info is not built (a quarter of a step's cost: the gaze targets' projection, the
+    centerline ahead, the batching), for a consumer that reads none, such as TorchRL's
+    ``GymWrapper`` of a ``DISABLED`` vector env. Observations, rewards and flags are the
+    same either way.
+
     ## Autoreset
 
-    ``AutoresetMode.NEXT_STEP`` (gymnasium 1.x's default): the step after a sub-env
-    terminates or truncates resets it instead of stepping it; that step's action for it
-    is ignored, it returns the reset observation and info, reward 0 and both flags
-    ``False``. The reset draws the next canyon seed from the sub-env's generator, as
-    ``CanyonRunEnv.reset()`` without a seed does.
+    ``autoreset_mode``, gymnasium's two conventions that keep every step's observation:
+
+    - ``AutoresetMode.NEXT_STEP`` (the default, gymnasium 1.x's): the step after a sub-env
+      terminates or truncates resets it instead of stepping it; that step's action for it
+      is ignored, it returns the reset observation and info, reward 0 and both flags
+      ``False``. The reset draws the next canyon seed from the sub-env's generator, as
+      ``CanyonRunEnv.reset()`` without a seed does.
+    - ``AutoresetMode.DISABLED`` (TorchRL's convention: its ``GymWrapper`` takes the env as
+      one batched TorchRL env): the caller resets the sub-envs that ended with
+      ``reset(options={"reset_mask": mask})`` (``mask`` bool ``(num_envs,)``), which resets
+      those alone (their seeds: the entries of ``seed`` at the masked places) and returns
+      the others' last observations unchanged, and the info of the reset ones. Stepping a
+      sub-env that ended and was not reset raises ``RuntimeError``.
 
     ## Arguments
 
     ```python
-    canyon_vector_env(num_envs, **kwargs)  # kwargs: CanyonRunEnv's arguments
+    canyon_vector_env(num_envs, autoreset_mode=AutoresetMode.NEXT_STEP, infos=True, **kwargs)
+    # kwargs: CanyonRunEnv's arguments
     gymnasium.make_vec("guardian_policy/CanyonRun-v0", num_envs, vectorization_mode="vector_entry_point")
     ```
 
@@ -84,9 +110,14 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, **kwargs: Any) -> None:
+    def __init__(self, num_envs: int, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 infos: bool = True, **kwargs: Any) -> None:
         if not (isinstance(num_envs, int | np.integer) and num_envs >= 1):
             raise ValueError(f"num_envs must be a positive integer. Got {num_envs!r}.")
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        if not isinstance(infos, bool):
+            raise ValueError(f"infos must be True or False. Got {infos!r}.")
+        self.infos = infos
         if kwargs.get("render_mode") is not None:
             raise ValueError(f"render_mode must be None for the vector env. Got "
                              f"{kwargs['render_mode']!r}; render a single CanyonRunEnv instead.")
@@ -97,7 +128,8 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.metadata = {**self.metadata, "render_fps": first.metadata["render_fps"]}
+        self.metadata = {**self.metadata, "render_fps": first.metadata["render_fps"],
+                         "autoreset_mode": self.autoreset_mode}
         self.render_mode = None
         self.spec = None
         rows, cols = first.caster.rows, first.caster.cols
@@ -107,7 +139,8 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
         self._rewards = np.zeros(self.num_envs)
         self._terminations = np.zeros(self.num_envs, dtype=bool)
         self._truncations = np.zeros(self.num_envs, dtype=bool)
-        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: reset on this step
+        self._ended = np.zeros(self.num_envs, dtype=bool)  # DISABLED: ended, not yet reset
 
     @property
     def dt(self) -> float:
@@ -141,25 +174,45 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Reset every sub-env (seeds as in Notes); returns the batched ``(obs, info)``."""
+        """Reset every sub-env (seeds as in Notes), or with ``options["reset_mask"]`` those
+        it marks (``AutoresetMode.DISABLED`` only); returns the batched ``(obs, info)``."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+        elif self.autoreset_mode != AutoresetMode.DISABLED:
+            raise ValueError(f"options['reset_mask'] needs autoreset_mode=DISABLED. This env's "
+                             f"autoreset_mode is {self.autoreset_mode.value!r}.")
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_
+                  and mask.shape == (self.num_envs,) and mask.any()):
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) "
+                             f"with at least one True. Got {mask!r}.")
         infos: dict[str, Any] = {}
         for i, (env, s) in enumerate(zip(self.envs, self._seeds(seed), strict=True)):
-            obs, info = env.reset(seed=s, options=options)
-            self._put(i, obs)
-            infos = self._add_info(infos, info, i)
-        self._autoreset[:] = False
+            if mask[i]:
+                obs, info = env.reset(seed=s, options=options or None)
+                self._put(i, obs)
+                if self.infos:
+                    infos = self._add_info(infos, info, i)
+        self._autoreset[mask] = False
+        self._ended[mask] = False
         return self._observations(), infos
 
     def step(self, actions: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
         """Step every sub-env with its row of ``actions`` ``(num_envs, 2)`` (NEXT_STEP
-        autoreset: a sub-env that ended on the previous step is reset instead)."""
+        autoreset: a sub-env that ended on the previous step is reset instead; DISABLED: one
+        that ended must have been reset by ``reset(options={"reset_mask": ...})``)."""
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2). Got "
                              f"{actions.shape}.")
         if self.envs[0].world is None:
             raise RuntimeError("CanyonVectorEnv.reset must be called before step().")
+        if self._ended.any():
+            raise RuntimeError(f"sub-envs {np.flatnonzero(self._ended).tolist()} ended and were not "
+                               f"reset: call reset(options={{'reset_mask': mask}}) for them first "
+                               f"(autoreset_mode=DISABLED).")
         infos: dict[str, Any] = {}
         rewards, terms, truncs = self._rewards, self._terminations, self._truncations
         for i, env in enumerate(self.envs):
@@ -170,10 +223,14 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
                 rewards[i], terms[i], truncs[i] = env._advance(actions[i])
                 # an FDM failure keeps the last observation (the single env's rule)
                 obs = env._observation() if env._crash_cause != "fdm" else env._last_obs
-                info = env._info()
+                info = env._info() if self.infos else None
             self._put(i, obs)
-            infos = self._add_info(infos, info, i)
-        self._autoreset[:] = terms | truncs
+            if self.infos:
+                infos = self._add_info(infos, info, i)
+        if self.autoreset_mode == AutoresetMode.DISABLED:
+            self._ended[:] = terms | truncs
+        else:
+            self._autoreset[:] = terms | truncs
         return (self._observations(), rewards.copy(), terms.copy(), truncs.copy(), infos)
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -181,13 +238,18 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
             env.close()
 
 
-def canyon_vector_env(num_envs: int, **kwargs: Any) -> CanyonVectorEnv:
+def canyon_vector_env(num_envs: int, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                      infos: bool = True, **kwargs: Any) -> CanyonVectorEnv:
     """A :class:`CanyonVectorEnv` of ``num_envs`` CanyonRun flights.
 
     Args:
         num_envs: sub-envs (aircraft) stepped together.
+        autoreset_mode: ``NEXT_STEP`` (gymnasium's default) or ``DISABLED`` (TorchRL's: the
+            caller resets ended sub-envs by mask); see the class's Autoreset.
+        infos: build and return the sub-envs' info (False: empty info dicts, a quarter
+            cheaper; see the class's Info).
         **kwargs: :class:`~guardian_policy.envs.canyon.canyon_run.CanyonRunEnv`'s arguments
             (``mode``, ``aircraft``, ``control_rate``, ...), the same for every sub-env.
     """
-    return CanyonVectorEnv(num_envs, **kwargs)
+    return CanyonVectorEnv(num_envs, autoreset_mode, infos, **kwargs)
 
