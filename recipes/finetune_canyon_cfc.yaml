@@ -12,6 +12,8 @@ collect:
   env_kwargs: {mode: regular, aircraft: f16, control_rate: 20.0}
   num_envs: 2
   parallel: true
+  vectorized: false
+  workers: 2
   frames_per_batch: 2048
   first_seed: 100000
   crash_penalty: 5.0

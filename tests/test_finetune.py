@@ -295,6 +295,65 @@ def test_resume_after_a_kill_continues_as_the_unbroken_run(toy_policy, tmp_path)
         finetune(toy_config(toy_policy, tmp_path / "b", iterations=5))
 
 
+def test_the_vectorized_collector_collects_the_serial_ones_frames(toy_policy, tmp_path):
+    """``collect.vectorized`` (one SyncVectorEnv under GymWrapper) flies the same slots, seeds
+    and actions as the SerialEnv of one TorchRL env per slot: the batches are equal, key by
+    key, across the flights' ends and resets (same process and RNG state)."""
+    from torchrl.collectors import Collector
+
+    from guardian_policy.training.finetune import build_collector_env, build_learner
+
+    batches = {}
+    for vectorized in (False, True):
+        cfg = toy_config(toy_policy, tmp_path / "run", **{"collect.vectorized": str(vectorized).lower(),
+                                                           "teacher.weight": 1.0})
+        torch.manual_seed(0)
+        learner = build_learner(cfg)
+        env = build_collector_env(cfg, learner.guardian, start_flights=[4, 7])
+        collector = Collector(env, learner.actor, frames_per_batch=64, total_frames=128)
+        with torch.no_grad():
+            batches[vectorized] = torch.cat([d.clone() for d in collector], dim=1)
+        collector.shutdown()
+    serial, vector = batches[False], batches[True]
+    assert serial.shape == vector.shape == (2, 64)
+    keys = sorted(serial.keys(True, True), key=str)
+    assert keys == sorted(vector.keys(True, True), key=str)
+    assert {TEACHER_KEY, PRIVILEGED_KEY, FLIGHT_KEY} <= set(keys)
+    for k in keys:
+        torch.testing.assert_close(vector[k], serial[k], atol=0, rtol=0, msg=f"{k}")
+    # both slots flew four 16-step flights of their own stream (slot w: flights w, w + 2, ...)
+    assert vector[FLIGHT_KEY][:, ::STEPS, 0].tolist() == [[4, 6, 8, 10], [7, 9, 11, 13]]
+
+
+def test_vectorized_parallel_workers_collect_the_serial_slots_frames_in_slot_order():
+    """``collect.vectorized`` with ``parallel``: two worker processes of two CanyonRun slots each
+    collect, once flattened by ``as_slots``, the frames of the SerialEnv of the four slots (short
+    flights, so that slots end and reset in the batch)."""
+    from torchrl.collectors import Collector
+
+    from guardian_policy.training.finetune import as_slots, build_collector_env, build_learner
+
+    base = ["--collect.num_envs=4", "--collect.frames_per_batch=256", "--ppo.sequence_length=8",
+            "--collect.env_kwargs={mode: regular, flight_distance: 700.0, max_steps: 25}", "--eval.episodes=0"]
+    batches = {}
+    for kind in (["--collect.parallel=false"], ["--collect.vectorized=true", "--collect.workers=2"]):
+        cfg = parse_finetune_config([*base, *kind])
+        torch.manual_seed(0)
+        learner = build_learner(cfg)
+        env = build_collector_env(cfg, learner.guardian, start_flights=[0, 1, 2, 3])
+        collector = Collector(env, learner.actor, frames_per_batch=256, total_frames=256)
+        with torch.no_grad():
+            batches[kind[0]] = as_slots(next(iter(collector)).clone(), 4)
+        collector.shutdown()
+    serial, vector = batches.values()
+    assert env.batch_size == (2, 2) and serial.shape == vector.shape == (4, 64)
+    assert serial["next", "done"].sum() >= 8  # every slot ended twice
+    for k in serial.keys(True, True):
+        torch.testing.assert_close(vector[k], serial[k], atol=0, rtol=0, msg=f"{k}")
+    with pytest.raises(ValueError, match="collect.workers must divide"):
+        parse_finetune_config([*base, "--collect.vectorized=true", "--collect.workers=3"])
+
+
 def test_next_flights_counts_a_finished_flight_as_done():
     data = TensorDict({FLIGHT_KEY: torch.tensor([[[3], [3]], [[4], [4]]]),
                        "next": TensorDict({"done": torch.tensor([[[False], [True]], [[False], [False]]])}, [2, 2])},

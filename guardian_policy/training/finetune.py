@@ -82,24 +82,46 @@ from guardian_policy.training.finetune_modules import (
 from guardian_policy.training.loop import prepare_run_dir, truncate_metrics
 from guardian_policy.utils.recipes import RecipeError, run_recipe_command
 
-__all__ = ["RecipeError", "build_collector_env", "finetune", "main", "parse_finetune_config"]
+__all__ = ["RecipeError", "as_slots", "build_collector_env", "finetune", "main", "parse_finetune_config"]
 
 USAGE = "usage: guardian-policy finetune RECIPE.yaml [--a.b=value ...] [--resume]  (--help: fields)"
 
 
+def teacher_flights(env_id: str, env_kwargs: dict[str, Any], *, first_seed: int, worker: int, workers: int,
+                    start_flight: int, crash_penalty: float, with_teacher: bool = True) -> TeacherFlights:
+    """One collector slot as a gymnasium env: ``gymnasium.make(env_id)`` under :class:`TeacherFlights`."""
+    return TeacherFlights(gym.make(env_id, **env_kwargs), first_seed=first_seed, worker=worker,
+                          workers=workers, start_flight=start_flight, crash_penalty=crash_penalty,
+                          with_teacher=with_teacher)
+
+
 def flight_env(env_id: str, env_kwargs: dict[str, Any], *, first_seed: int, worker: int, workers: int,
                start_flight: int, crash_penalty: float, with_teacher: bool = True) -> TransformedEnv:
-    """One collector slot: ``gymnasium.make(env_id)`` under :class:`TeacherFlights`, as a
-    TorchRL env with the guardian's keys (:func:`~guardian_policy.envs.torchrl_env`)."""
-    env = TeacherFlights(gym.make(env_id, **env_kwargs), first_seed=first_seed, worker=worker,
-                         workers=workers, start_flight=start_flight, crash_penalty=crash_penalty,
-                         with_teacher=with_teacher)
-    return torchrl_env(env, check_carried_state=False)
+    """One collector slot (:func:`teacher_flights`) as a TorchRL env with the guardian's keys
+    (:func:`~guardian_policy.envs.torchrl_env`)."""
+    return torchrl_env(teacher_flights(env_id, env_kwargs, first_seed=first_seed, worker=worker, workers=workers,
+                                       start_flight=start_flight, crash_penalty=crash_penalty,
+                                       with_teacher=with_teacher), check_carried_state=False)
+
+
+def vector_flights(env_id: str, env_kwargs: dict[str, Any], slots: list[int], start_flights: list[int], *,
+                   first_seed: int, workers: int, crash_penalty: float, with_teacher: bool = True) -> TransformedEnv:
+    """Collector slots ``slots`` (their first flights ``start_flights``) as one gymnasium
+    ``SyncVectorEnv`` of :func:`teacher_flights` under TorchRL's ``GymWrapper``: a TorchRL env of
+    batch size ``(len(slots),)`` with the guardian's keys."""
+    makers = [functools.partial(teacher_flights, env_id, env_kwargs, first_seed=first_seed, worker=w, workers=workers,
+                                start_flight=f, crash_penalty=crash_penalty, with_teacher=with_teacher)
+              for w, f in zip(slots, start_flights, strict=True)]
+    # TorchRL resets the slots that ended itself, by mask: the vector env must not
+    vec = gym.vector.SyncVectorEnv(makers, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    return torchrl_env(vec, check_carried_state=False)
 
 
 def build_collector_env(cfg: FinetuneConfig, guardian: GuardianPolicy,
                         start_flights: list[int] | None = None, with_teacher: bool | None = None) -> TransformedEnv:
-    """``collect.num_envs`` slots (``ParallelEnv`` or ``SerialEnv``) with the guardian's primer.
+    """``collect.num_envs`` slots with the guardian's primer: a ``ParallelEnv`` or ``SerialEnv``
+    of one TorchRL env per slot, or with ``collect.vectorized`` one :func:`vector_flights` of
+    them all, or a ``ParallelEnv`` of ``collect.workers`` of them (``parallel``).
 
     Args:
         start_flights: the flight each slot starts with (None: slot ``w`` starts with flight ``w``).
@@ -107,20 +129,35 @@ def build_collector_env(cfg: FinetuneConfig, guardian: GuardianPolicy,
             term is on, ``teacher.weight > 0``).
 
     Returns:
-        a TorchRL env of batch size ``(num_envs,)``.
+        a TorchRL env of batch size ``(num_envs,)``, or ``(workers, num_envs / workers)`` for a
+        vectorized parallel one (slot ``w`` at ``divmod(w, num_envs / workers)``; what it
+        collects, :func:`as_slots` makes ``(num_envs, T)``).
     """
     c = cfg.collect
     starts = list(range(c.num_envs)) if start_flights is None else list(start_flights)
     if len(starts) != c.num_envs:
         raise ValueError(f"start_flights must hold one flight per slot ({c.num_envs}). Got {starts}.")
     teacher = cfg.teacher.weight > 0 if with_teacher is None else with_teacher
-    makers = [functools.partial(flight_env, c.env_id, dict(c.env_kwargs), first_seed=c.first_seed, worker=w,
-                                workers=c.num_envs, start_flight=starts[w], crash_penalty=c.crash_penalty,
-                                with_teacher=teacher)
-              for w in range(c.num_envs)]
-    batched = (ParallelEnv(c.num_envs, makers, mp_start_method="spawn") if c.parallel
-               else SerialEnv(c.num_envs, makers))
+    kw = {"first_seed": c.first_seed, "workers": c.num_envs, "crash_penalty": c.crash_penalty,
+          "with_teacher": teacher}
+    if c.vectorized:
+        groups = c.workers if c.parallel else 1
+        per = c.num_envs // groups
+        makers = [functools.partial(vector_flights, c.env_id, dict(c.env_kwargs), list(range(g * per, (g + 1) * per)),
+                                    starts[g * per:(g + 1) * per], **kw) for g in range(groups)]
+        batched = ParallelEnv(groups, makers, mp_start_method="spawn") if c.parallel else makers[0]()
+    else:
+        makers = [functools.partial(flight_env, c.env_id, dict(c.env_kwargs), worker=w, start_flight=starts[w],
+                                    **kw) for w in range(c.num_envs)]
+        batched = (ParallelEnv(c.num_envs, makers, mp_start_method="spawn") if c.parallel
+                   else SerialEnv(c.num_envs, makers))
     return TransformedEnv(batched, *policy_primers(guardian))
+
+
+def as_slots(data: TensorDictBase, num_envs: int) -> TensorDictBase:
+    """A collected batch as ``(num_envs, T)``, slot by slot (the ``(workers, slots, T)`` of a
+    vectorized parallel collector flattened in slot order)."""
+    return data if data.batch_dims == 2 else data.reshape(num_envs, -1)
 
 
 def next_flights(data: TensorDictBase, workers: int) -> list[int]:
@@ -319,7 +356,7 @@ def finetune(cfg: FinetuneConfig, *, command: str | None = None) -> dict[str, An
         while iteration < cfg.iterations:
             t0 = time.perf_counter()
             with torch.no_grad():  # the collector keeps the graph of its policy calls otherwise
-                data = next(frames)
+                data = as_slots(next(frames), cfg.collect.num_envs)
             t_collect = time.perf_counter() - t0
             with torch.no_grad():
                 advantage(data)

@@ -50,7 +50,16 @@ class CollectConfig:
     """Flights flown side by side (TorchRL ``ParallelEnv`` workers, or ``SerialEnv`` with
     ``parallel: false``)."""
     parallel: bool = True
-    """One worker process per flight (``ParallelEnv``); false: all in this process (``SerialEnv``)."""
+    """Worker processes (``ParallelEnv``): one per flight, or with ``vectorized`` ``workers`` of
+    them; false: all flights in this process (``SerialEnv``, or one vector env)."""
+    vectorized: bool = False
+    """Flights stepped together as one gymnasium ``SyncVectorEnv`` (autoreset off) that TorchRL's
+    ``GymWrapper`` takes as one batched env, where ``ParallelEnv`` and ``SerialEnv`` hold a TorchRL
+    env per flight: one tensordict a step for all of them. With ``parallel``, ``workers``
+    processes hold ``num_envs / workers`` flights each. The same flights, seeds and frames
+    either way; ``guardian-policy bench finetune --collectors`` times the kinds side by side."""
+    workers: int = 2
+    """Worker processes of a ``vectorized`` and ``parallel`` collector (a divisor of ``num_envs``)."""
     frames_per_batch: int = 2048
     """Frames collected per iteration, over all flights; a multiple of
     ``num_envs * ppo.sequence_length``."""
@@ -64,9 +73,12 @@ class CollectConfig:
     as much as the waypoints an early one forgoes. The reported figures use the paper's reward."""
 
     def __post_init__(self) -> None:
-        _check_fields("collect.", self, integers=("num_envs", "frames_per_batch"), at_least=1,
+        _check_fields("collect.", self, integers=("num_envs", "frames_per_batch", "workers"), at_least=1,
                       non_negative=("crash_penalty",))
         _check_fields("collect.", self, integers=("first_seed",), at_least=0)
+        if self.vectorized and self.parallel and self.num_envs % self.workers:
+            raise ValueError(f"collect.workers must divide collect.num_envs = {self.num_envs} (each worker "
+                             f"of a vectorized parallel collector flies as many flights). Got {self.workers}.")
 
 
 @dataclass
