@@ -1,6 +1,6 @@
 """The ``guardian-policy`` command line.
 
-    guardian-policy bench {attention,qp,env,data,train,forest,step,all}  benchmarks, side by side
+    guardian-policy bench {attention,qp,env,data,train,forest,step,finetune,collect,all}  benchmarks
     guardian-policy record RECIPE [--a.b=value ...]          record flights into a LeRobot dataset
     guardian-policy train RECIPE [--a.b=value ...] [--resume] behaviour cloning
     guardian-policy dagger RECIPE [--a.b=value ...] [--rounds=N] cloning, then DAgger rounds
@@ -38,6 +38,7 @@ BENCHMARKS = {
     "forest": "guardian_policy.bench.forest",
     "step": "guardian_policy.bench.step",
     "finetune": "guardian_policy.bench.finetune",
+    "collect": "guardian_policy.bench.collect",
 }
 
 #: subcommand -> module whose ``main(argv)`` takes the rest of the command line
