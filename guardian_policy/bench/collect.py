@@ -24,13 +24,13 @@ one warm-up batch.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 from typing import Any
 
 import torch
 from torchrl.collectors import Collector
 
+from guardian_policy.bench.timing import format_table, median_range
 from guardian_policy.envs import CANYON_RUN_ID, canyon_vector_env, torchrl_env
 from guardian_policy.policies import GuardianPolicy
 
@@ -83,17 +83,11 @@ def bench_collect(policy: str = "canyon_cfc", batches: tuple[int, ...] = (8, 50)
 
 
 def _table(res: dict[str, Any]) -> str:
-    def rng(v: list[float], fmt: str) -> str:
-        return f"{format(statistics.median(v), fmt)} ({format(min(v), fmt)}-{format(max(v), fmt)})"
-
-    rows = [("single (GymEnv, batch 1)", rng(res["single"], ",.0f"), "1.00")]
-    rows += [(f"batched N={n} (canyon_vector_env)", rng(v["frames_per_cpu_s"], ",.0f"), rng(v["ratio"], ".2f"))
-             for n, v in res["batches"].items()]
-    head = ("collector", "frames / CPU-s, median (range)", "vs single, same round")
-    w = [max(len(r[k]) for r in [head, *rows]) for k in range(3)]
-    lines = ["  ".join(c.ljust(w[k]) for k, c in enumerate(r)) for r in [head, *rows]]
-    lines.insert(1, "  ".join("-" * x for x in w))
-    return "\n".join(lines)
+    cols = ["collector", "frames / CPU-s, median (range)", "vs single, same round"]
+    rows = [("single (GymEnv, batch 1)", median_range(res["single"], ",.0f"), "1.00")]
+    rows += [(f"batched N={n} (canyon_vector_env)", median_range(v["frames_per_cpu_s"], ",.0f"),
+              median_range(v["ratio"], ".2f")) for n, v in res["batches"].items()]
+    return format_table([dict(zip(cols, r, strict=True)) for r in rows], cols)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

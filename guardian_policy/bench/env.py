@@ -29,14 +29,13 @@ grid, on that grid.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from guardian_policy.bench.timing import time_expert_steps
+from guardian_policy.bench.timing import format_table, median_range, time_expert_steps
 from guardian_policy.envs.canyon.canyon_run import CanyonRunEnv
 from guardian_policy.envs.canyon.expert import CanyonExpert
 from guardian_policy.envs.canyon.spec import IMAGE_KEY as CANYON_IMAGE_KEY
@@ -215,18 +214,11 @@ def bench_canyon_batch(batches: tuple[int, ...] = (1, 8, 50), steps: int = 1500,
 
 
 def _batch_table(res: dict[str, Any]) -> str:
-    def rng(v: list[float], fmt: str) -> str:
-        return f"{format(statistics.median(v), fmt)} ({format(min(v), fmt)}-{format(max(v), fmt)})"
-
-    rows = [("single CanyonRunEnv", rng(res["single"], ",.0f"), "1.00")]
-    for n, v in res["batches"].items():
-        rows.append((f"CanyonVectorEnv N={n}", rng(v["steps_per_cpu_s"], ",.0f"),
-                     rng(v["ratio"], ".2f")))
-    head = ("env", "aircraft-steps / CPU-s, median (range)", "vs single, same round")
-    w = [max(len(r[k]) for r in [head, *rows]) for k in range(3)]
-    lines = ["  ".join(c.ljust(w[k]) for k, c in enumerate(r)) for r in [head, *rows]]
-    lines.insert(1, "  ".join("-" * x for x in w))
-    return "\n".join(lines)
+    cols = ["env", "aircraft-steps / CPU-s, median (range)", "vs single, same round"]
+    rows = [("single CanyonRunEnv", median_range(res["single"], ",.0f"), "1.00")]
+    rows += [(f"CanyonVectorEnv N={n}", median_range(v["steps_per_cpu_s"], ",.0f"), median_range(v["ratio"], ".2f"))
+             for n, v in res["batches"].items()]
+    return format_table([dict(zip(cols, r, strict=True)) for r in rows], cols)
 
 
 def _table(res: dict[str, Any]) -> str:

@@ -37,6 +37,12 @@ def time_calls(
     return {name: statistics.median(s) for name, s in samples.items()}
 
 
+def median_range(values: list[float], fmt: str) -> str:
+    """``"median (min-max)"`` of ``values``, each formatted with ``fmt`` (rounds of a bench)."""
+    return (f"{format(statistics.median(values), fmt)} "
+            f"({format(min(values), fmt)}-{format(max(values), fmt)})")
+
+
 def format_table(rows: list[dict], columns: list[str]) -> str:
     """Plain-text table of ``rows`` with the given ``columns``."""
     cells = [[str(r.get(c, "")) for c in columns] for r in rows]
