@@ -64,7 +64,7 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
     out of view is masked out).
 
     With ``infos=False`` ``reset`` and ``step`` return an empty info dict and the sub-envs'
-    info is not built (a quarter of a step's cost: the gaze targets' projection, the
+    info is not built (about a fifth of a step's cost: the gaze targets' projection, the
     centerline ahead, the batching), for a consumer that reads none, such as TorchRL's
     ``GymWrapper`` of a ``DISABLED`` vector env. Observations, rewards and flags are the
     same either way.
@@ -246,7 +246,7 @@ def canyon_vector_env(num_envs: int, autoreset_mode: AutoresetMode | str = Autor
         num_envs: sub-envs (aircraft) stepped together.
         autoreset_mode: ``NEXT_STEP`` (gymnasium's default) or ``DISABLED`` (TorchRL's: the
             caller resets ended sub-envs by mask); see the class's Autoreset.
-        infos: build and return the sub-envs' info (False: empty info dicts, a quarter
+        infos: build and return the sub-envs' info (False: empty info dicts, about a fifth
             cheaper; see the class's Info).
         **kwargs: :class:`~guardian_policy.envs.canyon.canyon_run.CanyonRunEnv`'s arguments
             (``mode``, ``aircraft``, ``control_rate``, ...), the same for every sub-env.
