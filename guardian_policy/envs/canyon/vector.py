@@ -139,8 +139,9 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
         self._rewards = np.zeros(self.num_envs)
         self._terminations = np.zeros(self.num_envs, dtype=bool)
         self._truncations = np.zeros(self.num_envs, dtype=bool)
-        self._autoreset = np.zeros(self.num_envs, dtype=bool)  # NEXT_STEP: reset on this step
-        self._ended = np.zeros(self.num_envs, dtype=bool)  # DISABLED: ended, not yet reset
+        # ended on the last step and not reset since: NEXT_STEP resets these on the next
+        # step, DISABLED refuses to step them
+        self._ended = np.zeros(self.num_envs, dtype=bool)
 
     @property
     def dt(self) -> float:
@@ -194,7 +195,6 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
                 self._put(i, obs)
                 if self.infos:
                     infos = self._add_info(infos, info, i)
-        self._autoreset[mask] = False
         self._ended[mask] = False
         return self._observations(), infos
 
@@ -209,14 +209,14 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
                              f"{actions.shape}.")
         if self.envs[0].world is None:
             raise RuntimeError("CanyonVectorEnv.reset must be called before step().")
-        if self._ended.any():
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._ended.any():
             raise RuntimeError(f"sub-envs {np.flatnonzero(self._ended).tolist()} ended and were not "
                                f"reset: call reset(options={{'reset_mask': mask}}) for them first "
                                f"(autoreset_mode=DISABLED).")
         infos: dict[str, Any] = {}
         rewards, terms, truncs = self._rewards, self._terminations, self._truncations
         for i, env in enumerate(self.envs):
-            if self._autoreset[i]:
+            if self._ended[i]:  # NEXT_STEP: this step resets it instead
                 obs, info = env.reset()
                 rewards[i], terms[i], truncs[i] = 0.0, False, False
             else:
@@ -227,10 +227,7 @@ class CanyonVectorEnv(gym.vector.VectorEnv):
             self._put(i, obs)
             if self.infos:
                 infos = self._add_info(infos, info, i)
-        if self.autoreset_mode == AutoresetMode.DISABLED:
-            self._ended[:] = terms | truncs
-        else:
-            self._autoreset[:] = terms | truncs
+        self._ended[:] = terms | truncs
         return (self._observations(), rewards.copy(), terms.copy(), truncs.copy(), infos)
 
     def close_extras(self, **kwargs: Any) -> None:
